@@ -1,0 +1,9 @@
+"""One exception type for anything the user can fix (bad file, bad option, bus down)."""
+
+
+class UserError(Exception):
+    """A problem in the user's input or set-up.
+
+    The message is one line that says what is wrong and how to fix it; the CLIs
+    print it without a traceback and exit non-zero.
+    """
