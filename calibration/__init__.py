@@ -1,0 +1,1 @@
+"""The tool the engineer drives: the ``acc-hil`` CLI, run launchers, summaries and reports."""

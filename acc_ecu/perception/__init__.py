@@ -1,0 +1,1 @@
+"""Perception: from sensor object lists to the one target the controller follows."""

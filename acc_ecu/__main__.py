@@ -1,0 +1,65 @@
+"""`python -m acc_ecu`: the ACC ECU as a process on a CAN bus."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from acc_ecu.node import EcuNode
+from acc_ecu.params import EcuParams
+from acc_ecu.runtime import run
+from dbc import Network
+from dbc.bus import open_bus, resolve
+from hilbase import params as hparams
+from hilbase.cli import bus_options, user_errors
+from hilbase.errors import UserError
+
+
+def load_params(path: str | None, controller: str | None) -> EcuParams:
+    """The calibration file over the defaults, with ``--controller`` on top."""
+    p = hparams.load(EcuParams, path)
+    if controller is not None:
+        p = dataclasses.replace(p, controller=controller)
+        p.check()
+    return p
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@bus_options
+@click.option("--tick-ms", type=click.IntRange(10, 20), default=10, show_default=True,
+              help="ECU tick period in ms (10-20).")
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
+              help="TOML calibration file (tables mirror acc_ecu.params).")
+@click.option("--controller", default=None, help="Upper controller (overrides the calibration).")
+@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
+@click.option("--duration", type=float, default=None, help="Stop after this many seconds (default: run until killed).")
+@click.option("--stats-out", type=click.Path(dir_okay=False), default=None,
+              help="Write tick timing statistics as JSON here on exit.")
+@user_errors
+def main(interface, channel, bitrate, tick_ms, params_path, controller, dbc_path, duration, stats_out):
+    """Run the ACC ECU: read sensor frames, run the stack every tick, send actuator and status frames."""
+    params = load_params(params_path, controller)
+    network = Network.load(dbc_path)
+    spec = resolve(interface, channel, bitrate)
+    if spec.embedded:
+        raise UserError("the ECU process needs a running bus: start one with 'acc-hil bus' and pass "
+                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
+    bus = open_bus(spec)
+    node = EcuNode(network, params, tick_ms / 1000.0)
+    try:
+        stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True))
+    finally:
+        bus.shutdown()
+    summary = stats.summary()
+    if stats_out:
+        Path(stats_out).write_text(json.dumps(summary, indent=2))
+    click.echo(f"ecu: {summary['ticks']} ticks, period {summary['period_mean_ms']:.3f} ms, "
+               f"jitter p99 {summary['jitter_p99_ms']:.3f} ms, overruns {summary['overruns']}", err=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""The ACC stack: one pure step from :class:`EcuInputs` and state to :class:`EcuOutputs` and state.
+
+The real-time ECU and the in-process SIL loop both call :meth:`AccStack.step`;
+neither the bus nor the clock reaches in here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from acc_ecu import upper
+from acc_ecu.lower.simple_map import MapState, SimpleMap
+from acc_ecu.modes import Engagement, step_engagement
+from acc_ecu.params import EcuParams
+from acc_ecu.perception.target import select_target
+from acc_ecu.signals import EcuInputs, EcuOutputs, FaultReason, Mode
+from acc_ecu.upper import FollowState
+
+ACCEL_PEDAL_OVERRIDE_PCT = 3.0
+RESUME_FROM_STOP_MPS2 = 0.3
+TIME_GAP_MIN_S, TIME_GAP_MAX_S, TIME_GAP_STEP_S = 0.8, 3.0, 0.05  # the DBC's TimeGapSetting range and scale
+
+
+@dataclass(frozen=True, slots=True)
+class StackState:
+    engagement: Engagement = Engagement()
+    mode: Mode = Mode.OFF
+    following: bool = False
+    upper: Any = None
+    lower: MapState = MapState()
+
+
+class AccStack:
+    def __init__(self, params: EcuParams, tick_s: float):
+        self.params, self.tick_s = params, tick_s
+        self.lower = SimpleMap(params.lower, tick_s)
+        # Designed up front for every time-gap setting the HMI can send, so no tick pays for a design.
+        n = int(round((TIME_GAP_MAX_S - TIME_GAP_MIN_S) / TIME_GAP_STEP_S)) + 1
+        self._controllers = [upper.build(params, tick_s, TIME_GAP_MIN_S + i * TIME_GAP_STEP_S) for i in range(n)]
+
+    def controller(self, time_gap_s: float) -> upper.UpperController:
+        """The upper controller designed for the nearest time-gap setting (the model depends on tau_h)."""
+        k = round((time_gap_s - TIME_GAP_MIN_S) / TIME_GAP_STEP_S)
+        return self._controllers[min(max(k, 0), len(self._controllers) - 1)]
+
+    def initial_state(self) -> StackState:
+        return StackState()
+
+    def step(self, inp: EcuInputs, s: StackState) -> tuple[EcuOutputs, StackState]:
+        p = self.params
+        d = inp.driver
+        faulted = inp.fault != FaultReason.NONE
+        eng = step_engagement(d, inp.speed_mps, faulted, s.engagement)
+        time_gap = d.time_gap_s if d.time_gap_s > 0.0 else p.spacing.default_time_gap_s
+        desired_gap = time_gap * inp.speed_mps + p.spacing.d0_m
+        target = None if faulted else select_target(inp.radar, inp.camera, p.perception)
+
+        def out(mode: Mode, act, a_req: float = 0.0) -> EcuOutputs:
+            return EcuOutputs(act.throttle_v, act.throttle_active, act.brake_bar, act.brake_active, mode,
+                              target is not None, eng.set_speed_mps, time_gap, a_req, desired_gap,
+                              inp.fault, inp.fault_source)
+
+        if faulted or not d.main_switch or not eng.engaged:
+            mode = Mode.FAULT if faulted else (Mode.STANDBY if d.main_switch else Mode.OFF)
+            return out(mode, self.lower.idle()), StackState(eng, mode)
+
+        a_cruise = p.cruise.k_speed_per_s * (eng.set_speed_mps - inp.speed_mps)
+        following, a_des, ustate = False, a_cruise, None
+        if target is not None:
+            ctrl = self.controller(time_gap)
+            x = FollowState(desired_gap - target.gap_m, target.rel_speed_mps, inp.accel_mps2,
+                            inp.speed_mps, target.gap_m)
+            ustate = s.upper if s.following else ctrl.initial_state()
+            a_follow, ustate = ctrl.step(x, ustate)
+            margin = p.cruise.mode_hysteresis_mps2 if s.following else -p.cruise.mode_hysteresis_mps2
+            if a_follow < a_cruise + margin:
+                following, a_des = True, a_follow
+        a_des = min(p.limits.a_max_mps2, max(p.limits.a_min_mps2, a_des))
+        mode = Mode.FOLLOW if following else Mode.CRUISE
+
+        # Once held at a stop, stay held until the demand clearly asks to drive off: speed noise
+        # around the stop threshold must not release the brake.
+        holding = s.mode == Mode.STANDSTILL and a_des < RESUME_FROM_STOP_MPS2
+        stopping = inp.speed_mps < p.lower.standstill_speed_mps and a_des < 0.0
+        if following and (holding or stopping):
+            return out(Mode.STANDSTILL, self.lower.hold(), a_des), StackState(
+                eng, Mode.STANDSTILL, following, ustate, MapState())
+        if d.accel_pedal_pct > ACCEL_PEDAL_OVERRIDE_PCT:
+            return out(mode, self.lower.idle(), a_des), StackState(eng, mode, following, ustate, MapState())
+        act, lstate = self.lower.step(a_des, inp.speed_mps, inp.accel_mps2, s.lower)
+        return out(mode, act, a_des), StackState(eng, mode, following, ustate, lstate)

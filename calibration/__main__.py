@@ -1,0 +1,5 @@
+"""`python -m calibration` is `acc-hil`."""
+
+from calibration.cli import main
+
+main()

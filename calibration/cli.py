@@ -1,0 +1,68 @@
+"""`acc-hil`: thin click commands; the work is done in calibration.run, dbc.bus and friends."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from calibration.run import TRACE_FORMATS, RunRequest, execute
+from calibration.summary import human
+from dbc.bus import resolve, serve
+from hilbase.cli import bus_options, user_errors
+from vehicle_sim import scenario as scenarios
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def main():
+    """ACC hardware-in-the-loop: an ECU and a vehicle simulator on a CAN bus."""
+
+
+@main.command()
+@click.option("--scenario", default="lead-sinusoidal-noisy", show_default=True,
+              help="Built-in scenario name (see 'acc-hil scenarios') or a TOML path.")
+@click.option("--tick-ms", type=click.IntRange(10, 20), default=10, show_default=True, help="ECU tick (10-20 ms).")
+@bus_options
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder (default runs/<timestamp>-<scenario>/).")
+@click.option("--json", "as_json", is_flag=True, help="Print summary.json instead of the human summary.")
+@click.option("--sil", is_flag=True, help="Same code in one process, lockstep, as fast as possible.")
+@click.option("--controller", default=None, help="Upper controller (default: the calibration's, lqr).")
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
+              help="ECU calibration TOML.")
+@click.option("--vehicle", default=None, help="Built-in vehicle name or vehicle TOML path.")
+@click.option("--no-noise", is_flag=True, help="Sensor noise off whatever the scenario says.")
+@click.option("--trace-format", type=click.Choice(TRACE_FORMATS), default="blf", show_default=True,
+              help="CAN trace format: Vector BLF, Vector ASC or candump log.")
+@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
+@user_errors
+def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, controller, params_path, vehicle,
+        no_noise, trace_format, dbc_path):
+    """Run a closed-loop scenario: real time over a CAN bus by default, or --sil."""
+    spec = resolve(interface, channel, bitrate)
+    try:
+        summary = execute(RunRequest(scenario, tick_ms, spec, out_dir, sil, controller, params_path, vehicle,
+                                     no_noise, trace_format, dbc_path))
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    click.echo(json.dumps(summary, indent=2) if as_json else human(summary) + f"\n  results in {summary['out_dir']}")
+
+
+@main.command()
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to bind (loopback unless you mean it).")
+@click.option("--port", type=click.IntRange(0, 65535), default=0, show_default=True, help="TCP port; 0 = a free one.")
+@user_errors
+def bus(host, port):
+    """Start the embedded CAN bus alone; prints the channel to pass with -i remote -c."""
+    serve(host, port)
+
+
+@main.command("scenarios")
+@user_errors
+def list_scenarios():
+    """List the built-in scenarios, one line each."""
+    names = scenarios.builtin_names()
+    width = max(map(len, names))
+    for name in names:
+        click.echo(f"{name:<{width}}  {scenarios.load(name).description}")

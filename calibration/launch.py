@@ -1,0 +1,117 @@
+"""A real-time run: bus server, ECU and simulator as separate OS processes.
+
+This process only watches: it logs every frame from its own bus connection,
+waits for the ECU's first status frame before starting the simulator (so the
+driver's t = 0 Set press is not lost), and stops every child on the way out,
+Ctrl-C included.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+
+from dbc import Network
+from dbc.bus import BusSpec, open_bus
+from hilbase.errors import UserError
+
+READY_TIMEOUT_S = 15.0
+
+
+class _FirstFrame(can.Listener):
+    def __init__(self, frame_id: int):
+        self.frame_id, self.seen = frame_id, threading.Event()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.frame_id:
+            self.seen.set()
+
+
+def _python(module: str, *args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", module, *args], **kw)
+
+
+def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = 5.0) -> None:
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _child_error(proc: subprocess.Popen, what: str) -> UserError:
+    err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.stderr else []
+    line = next((l for l in reversed(err) if l.startswith("error:")), err[-1] if err else f"exit {proc.returncode}")
+    return UserError(f"{what} stopped: {line.removeprefix('error: ')}")
+
+
+def start_embedded_bus(host: str = "127.0.0.1") -> tuple[subprocess.Popen, BusSpec]:
+    """Start `acc-hil bus` on a free port; return the process and the spec clients use."""
+    proc = _python("calibration", "bus", "--host", host, "--port", "0", stdout=subprocess.PIPE,
+                   stderr=subprocess.PIPE)
+    line = proc.stdout.readline().decode().strip()
+    if not line.startswith("ws://"):
+        _stop(proc)
+        raise _child_error(proc, "embedded bus")
+    return proc, BusSpec("remote", line)
+
+
+def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, tick_ms: int,
+                 params_path: str | None, controller: str | None, vehicle: str | None, no_noise: bool,
+                 dbc_path: str | None, duration_s: float) -> dict:
+    """Run once; return paths of what the children wrote. Raises UserError if any part fails."""
+    network = Network.load(dbc_path)
+    bus_proc = ecu = sim = None
+    bus = notifier = logger = None
+    try:
+        if spec.embedded:
+            bus_proc, spec = start_embedded_bus()
+        bus = open_bus(spec)
+        logger = can.Logger(str(trace_path))
+        ready = _FirstFrame(network.frame_id("ACC_STATUS"))
+        notifier = can.Notifier(bus, [logger, ready], timeout=0.1)
+        common = [*spec.args(), *(["--dbc", dbc_path] if dbc_path else [])]
+        ecu_args = [*common, "--tick-ms", str(tick_ms), "--stats-out", str(out_dir / "ecu_stats.json")]
+        ecu_args += ["--params", params_path] if params_path else []
+        ecu_args += ["--controller", controller] if controller else []
+        ecu = _python("acc_ecu", *ecu_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not ready.seen.wait(0.05):
+            if ecu.poll() is not None:
+                raise _child_error(ecu, "ECU")
+            if time.monotonic() > deadline:
+                raise UserError(f"the ECU sent no ACC_STATUS frame within {READY_TIMEOUT_S:.0f} s on {spec.describe()}")
+        sim_args = [*common, "--scenario", scenario, "--truth-out", str(out_dir / "truth.npz")]
+        sim_args += ["--vehicle", vehicle] if vehicle else []
+        sim_args += ["--no-noise"] if no_noise else []
+        sim = _python("vehicle_sim", *sim_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            sim.wait(duration_s + 30.0)
+        except subprocess.TimeoutExpired:
+            raise UserError(f"the simulator did not finish within {duration_s + 30.0:.0f} s") from None
+        if sim.returncode != 0:
+            raise _child_error(sim, "simulator")
+        time.sleep(0.05)  # let the last frames reach the logger
+        _stop(ecu)
+        if ecu.returncode not in (0, -signal.SIGINT):
+            raise _child_error(ecu, "ECU")
+    finally:
+        for p in (sim, ecu):
+            _stop(p)
+        if notifier is not None:
+            notifier.stop()  # also stops (closes) its listeners, the logger among them
+        elif logger is not None:
+            logger.stop()
+        if bus is not None:
+            bus.shutdown()
+        _stop(bus_proc, signal.SIGTERM)
+    return {"truth": out_dir / "truth.npz", "ecu_stats": out_dir / "ecu_stats.json"}

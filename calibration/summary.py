@@ -1,0 +1,160 @@
+"""KPIs of a run from the ground truth and the CAN trace, the same way for real-time and SIL.
+
+Truth gives what happened (gaps, speeds, accelerations); the trace gives what the
+ECU said it was doing (mode, desired gap, actuator frames). Trace frames are put on
+the truth's time axis with t = timestamp - t0_epoch and held until the next one.
+Only ECU frames inside the scenario's time span count. Mode switches are counted
+from the ECU's first status frame after its start-up wait for inputs (leading
+"InputMissing" faults are not switches).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+import can
+import numpy as np
+
+from acc_ecu.signals import FaultReason, Mode
+from dbc import Network
+
+ACTIVE_EPS = 1e-6
+
+
+@dataclass
+class Series:
+    t_s: np.ndarray
+    values: dict[str, np.ndarray]
+
+    def at(self, t_s: np.ndarray, key: str, before=np.nan) -> np.ndarray:
+        """Zero-order hold of ``key`` at times ``t_s`` (``before`` where no frame yet)."""
+        if self.t_s.size == 0:
+            return np.full(t_s.shape, before, dtype=float)
+        idx = np.searchsorted(self.t_s, t_s, side="right") - 1
+        out = self.values[key][np.clip(idx, 0, None)].astype(float)
+        out[idx < 0] = before
+        return out
+
+    def nearest(self, t_s: np.ndarray, key: str, within_s: float, default=np.nan) -> np.ndarray:
+        """Value of the frame nearest in time to each of ``t_s``, if one is within ``within_s``."""
+        out = np.full(t_s.shape, default, dtype=float)
+        if self.t_s.size == 0:
+            return out
+        hi = np.clip(np.searchsorted(self.t_s, t_s), 0, self.t_s.size - 1)
+        lo = np.clip(hi - 1, 0, None)
+        pick = np.where(np.abs(self.t_s[lo] - t_s) < np.abs(self.t_s[hi] - t_s), lo, hi)
+        ok = np.abs(self.t_s[pick] - t_s) <= within_s
+        out[ok] = self.values[key][pick[ok]]
+        return out
+
+    def between(self, t_from: float, t_to: float) -> "Series":
+        keep = (self.t_s >= t_from) & (self.t_s <= t_to)
+        return Series(self.t_s[keep], {k: v[keep] for k, v in self.values.items()})
+
+
+def ecu_series(frames: Iterable[can.Message], network: Network, t0_epoch: float) -> dict[str, Series]:
+    """Decoded ACC_STATUS, ACC_THROTTLE and ACC_BRAKE as time series."""
+    wanted = {network.frame_id(n): n for n in ("ACC_STATUS", "ACC_THROTTLE", "ACC_BRAKE")}
+    rows: dict[str, list] = {n: [] for n in wanted.values()}
+    times: dict[str, list] = {n: [] for n in wanted.values()}
+    rx = network.receiver()
+    for m in frames:
+        name = wanted.get(m.arbitration_id)
+        if name is None:
+            continue
+        dec = rx.decode(m)
+        if dec is None or not dec.ok and dec.status.name == "CRC_ERROR":
+            continue
+        rows[name].append(dec.signals)
+        times[name].append(m.timestamp - t0_epoch)
+    out = {}
+    for name in wanted.values():
+        keys = rows[name][0].keys() if rows[name] else ()
+        out[name] = Series(np.asarray(times[name], dtype=float),
+                           {k: np.asarray([r[k] for r in rows[name]], dtype=float) for k in keys})
+    return out
+
+
+def _finite_or_none(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def mode_switches(status: Series) -> int:
+    if status.t_s.size == 0:
+        return 0
+    mode, reason = status.values["Mode"], status.values["FaultReason"]
+    booting = (mode == Mode.FAULT) & (reason == FaultReason.INPUT_MISSING)
+    first = int(np.argmax(~booting)) if (~booting).any() else mode.size
+    m = mode[first:]
+    return int(np.count_nonzero(m[1:] != m[:-1]))
+
+
+def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta: dict,
+              frames: list[can.Message], network: Network, tick: dict) -> dict:
+    t = truth["t_s"]
+    t_end = float(t[-1]) if t.size else 0.0
+    ser = ecu_series(frames, network, meta["t0_epoch"])
+    status, thr, brk = (ser[n].between(0.0, t_end) for n in ("ACC_STATUS", "ACC_THROTTLE", "ACC_BRAKE"))
+    gap, v, lead_v, a = truth["gap_m"], truth["ego_speed_mps"], truth["lead_speed_mps"], truth["ego_accel_mps2"]
+
+    closing = v - lead_v
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ttc = np.where(np.isfinite(gap) & (closing > 0.01), gap / closing, np.inf)
+    mode_t = status.at(t, "Mode", before=-1)
+    following = (mode_t == Mode.FOLLOW) & np.isfinite(gap)
+    if following.any():
+        d_err = gap[following] - status.at(t, "DesiredGap")[following]
+        rms_d = float(np.sqrt(np.mean(d_err ** 2)))
+        rms_v = float(np.sqrt(np.mean((lead_v[following] - v[following]) ** 2)))
+    else:
+        rms_d = rms_v = None
+    jerk = np.abs(np.diff(a) / np.diff(t)) if t.size > 1 else np.zeros(1)
+
+    # Throttle and brake frames of one ECU tick leave a fraction of a millisecond apart: pair each
+    # throttle frame with the brake frame nearest to it (same tick), not with the one before it.
+    half_tick_s = 0.5e-3 * tick["period_nominal_ms"]
+    thr_active = thr.values.get("ThrottleActive", np.zeros(0)) > 0.5
+    brake_same_tick = brk.nearest(thr.t_s, "BrakeActive", half_tick_s, default=0.0) > 0.5
+    overlap = int(np.count_nonzero(thr_active & brake_same_tick))
+
+    return {
+        "scenario": scenario,
+        "controller": controller,
+        "duration_s": t_end,
+        "collision": bool(meta["collision"]),
+        "min_gap_m": _finite_or_none(meta["min_gap_m"]),
+        "min_ttc_s": _finite_or_none(float(ttc.min()) if ttc.size else math.inf),
+        "rms_distance_error_m": rms_d,
+        "rms_rel_speed_mps": rms_v,
+        "following_s": float(np.count_nonzero(following) * (t[1] - t[0])) if t.size > 1 else 0.0,
+        "max_accel_mps2": float(a.max()),
+        "min_accel_mps2": float(a.min()),
+        "jerk_p95_mps3": float(np.percentile(jerk, 95)),
+        "mode_switches": mode_switches(status),
+        "actuator_overlap_ticks": overlap,
+        "final_speed_mps": float(v[-1]),
+        "frames_logged": len(frames),
+        "tick": tick,
+    }
+
+
+def human(s: dict) -> str:
+    """A few lines for the terminal."""
+    def f(x, unit, fmt="{:.2f}"):
+        return "n/a" if x is None else fmt.format(x) + " " + unit
+    tk = s["tick"]
+    return "\n".join([
+        f"scenario {s['scenario']} ({s['controller']}), {s['duration_s']:.1f} s: "
+        + ("COLLISION" if s["collision"] else "no collision"),
+        f"  min gap {f(s['min_gap_m'], 'm')}, min TTC {f(s['min_ttc_s'], 's')}",
+        f"  following {s['following_s']:.1f} s: rms distance error {f(s['rms_distance_error_m'], 'm')}, "
+        f"rms relative speed {f(s['rms_rel_speed_mps'], 'm/s')}",
+        f"  accel {s['min_accel_mps2']:.2f}..{s['max_accel_mps2']:.2f} m/s^2, jerk p95 {s['jerk_p95_mps3']:.2f} m/s^3, "
+        f"final speed {s['final_speed_mps']:.2f} m/s",
+        f"  mode switches {s['mode_switches']}, throttle+brake overlap {s['actuator_overlap_ticks']} ticks, "
+        f"{s['frames_logged']} frames logged",
+        f"  ECU tick: period {tk['period_mean_ms']:.3f} ms, jitter p99 {tk['jitter_p99_ms']:.3f} ms, "
+        f"compute p99 {tk['compute_p99_ms']:.3f} ms, overruns {tk['overruns']}",
+    ])

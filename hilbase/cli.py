@@ -1,0 +1,33 @@
+"""Click pieces every process's command line shares: python-can bus options, user-error exits."""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import click
+
+from hilbase.errors import UserError
+
+
+def bus_options(f):
+    """-i/--interface, -c/--channel, -b/--bitrate, as python-can's own tools spell them."""
+    f = click.option("-b", "--bitrate", type=int, default=None, help="Bitrate in bit/s (interface dependent).")(f)
+    f = click.option("-c", "--channel", default=None,
+                     help="python-can channel, e.g. vcan0, or ws://127.0.0.1:PORT/ for -i remote.")(f)
+    f = click.option("-i", "--interface", default=None,
+                     help="python-can interface (socketcan, remote, virtual, ...) or 'embedded'. "
+                          "Default: python-can's config (CAN_INTERFACE, ~/.canrc), else embedded.")(f)
+    return f
+
+
+def user_errors(f):
+    """Print a UserError as one line on stderr and exit 2, without a traceback."""
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        try:
+            return f(*args, **kwargs)
+        except UserError as e:
+            click.echo(f"error: {e}", err=True)
+            sys.exit(2)
+    return wrapper

@@ -1,0 +1,56 @@
+"""`python -m vehicle_sim`: the vehicle, its traffic and its sensors as a process on a CAN bus."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from dbc import Network
+from dbc.bus import open_bus, resolve
+from hilbase.cli import bus_options, user_errors
+from hilbase.errors import UserError
+from hilbase.ticker import StopFlag
+from vehicle_sim import scenario as scenarios
+from vehicle_sim.node import SimNode
+from vehicle_sim.runtime import run
+from vehicle_sim.vehicle import load_vehicle
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@bus_options
+@click.option("--scenario", "scenario_name", default="lead-sinusoidal-noisy", show_default=True,
+              help="Built-in scenario name or a TOML path.")
+@click.option("--vehicle", default=None, help="Built-in vehicle name or a vehicle TOML path.")
+@click.option("--no-noise", is_flag=True, help="Switch sensor noise off whatever the scenario says.")
+@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
+@click.option("--truth-out", type=click.Path(dir_okay=False), default=None,
+              help="Write the ground truth (.npz) here at the end.")
+@user_errors
+def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path, truth_out):
+    """Simulate the vehicle and its traffic in real time, closing the loop with an ECU over CAN."""
+    sc = scenarios.load(scenario_name)
+    if no_noise:
+        sc = sc.without_noise()
+    veh = load_vehicle(vehicle or sc.vehicle)
+    network = Network.load(dbc_path)
+    spec = resolve(interface, channel, bitrate)
+    if spec.embedded:
+        raise UserError("the simulator process needs a running bus: start one with 'acc-hil bus' and pass "
+                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
+    node = SimNode(network, sc, veh)
+    bus = open_bus(spec)
+    flag = StopFlag()
+    try:
+        stats = run(bus, node, lambda: flag.stop)
+    finally:
+        bus.shutdown()
+    if truth_out:
+        node.truth.save(truth_out)
+    s = stats.summary()
+    click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, loop jitter p99 {s['jitter_p99_ms']:.3f} ms, "
+               f"overruns {s['overruns']}", err=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

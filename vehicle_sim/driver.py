@@ -1,0 +1,62 @@
+"""The driver at the HMI: buttons, set speed, time gap and pedals as functions of time.
+
+Buttons are momentary: a press lasts ``PRESS_S``, long enough for several
+DRIVER_INPUTS frames, as a finger on a steering-wheel switch is. ``engaged = true``
+in the scenario is a press of Set at t = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vehicle_sim.scenario import DriverEvent, Scenario
+
+PRESS_S = 0.1
+BUTTON_SIGNAL = {"set": "SetButton", "resume": "ResumeButton", "cancel": "CancelButton"}
+
+
+@dataclass(frozen=True)
+class Pedals:
+    brake: bool
+    accel_pct: float
+
+
+class Driver:
+    def __init__(self, sc: Scenario):
+        events = list(sc.driver_events)
+        if sc.ego.engaged:
+            events.insert(0, DriverEvent(0.0, "set"))
+        self.events = tuple(events)
+        self.set_speed = sc.ego.set_speed_mps
+        self.time_gap = sc.ego.time_gap_s
+
+    def _state(self, t_s: float):
+        main, set_speed, gap = True, self.set_speed, self.time_gap
+        buttons = dict.fromkeys(BUTTON_SIGNAL.values(), 0)
+        brake, accel = False, 0.0
+        for e in self.events:
+            if e.at_s > t_s:
+                break
+            if e.action in BUTTON_SIGNAL and t_s < e.at_s + PRESS_S:
+                buttons[BUTTON_SIGNAL[e.action]] = 1
+            elif e.action == "set_speed":
+                set_speed = e.value
+            elif e.action == "time_gap":
+                gap = e.value
+            elif e.action == "main_switch":
+                main = bool(e.value)
+            elif e.action == "brake_pedal" and t_s < e.at_s + e.duration_s:
+                brake = True
+            elif e.action == "accel_pedal" and t_s < e.at_s + e.duration_s:
+                accel = e.value
+        return main, set_speed, gap, buttons, brake, accel
+
+    def signals(self, t_s: float) -> dict:
+        """DRIVER_INPUTS signals at time t."""
+        main, set_speed, gap, buttons, brake, accel = self._state(t_s)
+        return {"MainSwitch": int(main), **buttons, "SetSpeedRequest": set_speed, "TimeGapSetting": gap,
+                "BrakePedalPressed": int(brake), "AccelPedalPosition": accel}
+
+    def pedals(self, t_s: float) -> Pedals:
+        _, _, _, _, brake, accel = self._state(t_s)
+        return Pedals(brake, accel)

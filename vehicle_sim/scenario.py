@@ -1,0 +1,252 @@
+"""Scenario files: the TOML schema, its validation, and profile evaluation at time t.
+
+A scenario is checked whole before anything runs: every error names the key and
+the reason (``targets[0].speed_mps: ...``). Unknown keys are refused too, since a
+misspelt key silently ignored is a test that did not run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hilbase.errors import UserError
+from hilbase.params import read_toml
+
+LANES = (-1, 0, 1)
+BUTTON_ACTIONS = ("set", "resume", "cancel")
+VALUE_ACTIONS = {"set_speed": (0.0, 70.0), "time_gap": (0.8, 3.0), "accel_pedal": (0.0, 100.0)}
+ACTIONS = BUTTON_ACTIONS + tuple(VALUE_ACTIONS) + ("brake_pedal", "main_switch")
+
+
+@dataclass(frozen=True)
+class Ego:
+    initial_speed_mps: float
+    set_speed_mps: float
+    time_gap_s: float
+    engaged: bool
+
+
+@dataclass(frozen=True)
+class Target:
+    initial_gap_m: float
+    lane: int
+    speed_t_s: tuple[float, ...]
+    speed_mps: tuple[float, ...]
+    lane_change_at_s: float | None = None
+    lane_change_to: int | None = None
+    lane_change_duration_s: float = 2.0
+    sine_amplitude_mps: float = 0.0
+    sine_period_s: float = 20.0
+    length_m: float = 4.5
+
+    def speed_at(self, t_s: float) -> float:
+        v = float(np.interp(t_s, self.speed_t_s, self.speed_mps))
+        if self.sine_amplitude_mps:
+            v += self.sine_amplitude_mps * math.sin(2.0 * math.pi * t_s / self.sine_period_s)
+        return max(v, 0.0)
+
+    def lane_at(self, t_s: float) -> float:
+        """Lane position as a real number: smooth (half-cosine) during a lane change."""
+        if self.lane_change_at_s is None or t_s <= self.lane_change_at_s:
+            return float(self.lane)
+        u = min(1.0, (t_s - self.lane_change_at_s) / self.lane_change_duration_s)
+        blend = 0.5 - 0.5 * math.cos(math.pi * u)
+        return self.lane + (self.lane_change_to - self.lane) * blend
+
+
+@dataclass(frozen=True)
+class DriverEvent:
+    at_s: float
+    action: str
+    value: float = 0.0
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    ego: Ego
+    targets: tuple[Target, ...]
+    grade_t_s: tuple[float, ...]
+    grade: tuple[float, ...]
+    driver_events: tuple[DriverEvent, ...]
+    noise: bool
+    seed: int
+    vehicle: str | None = None
+
+    def grade_at(self, t_s: float) -> float:
+        return float(np.interp(t_s, self.grade_t_s, self.grade))
+
+    def without_noise(self) -> "Scenario":
+        from dataclasses import replace
+        return replace(self, noise=False)
+
+
+class _Table:
+    """Typed, range-checked reads from one TOML table, naming the full key on error."""
+
+    def __init__(self, data: Any, where: str):
+        if not isinstance(data, dict):
+            raise UserError(f"'{where.rstrip('.') or 'file'}' must be a table")
+        self.data, self.where, self.used = data, where, set()
+
+    def _get(self, key, required, default):
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise UserError(f"missing key '{self.where}{key}'")
+            return default, False
+        return self.data[key], True
+
+    def number(self, key, lo=None, hi=None, required=True, default=None, integer=False):
+        v, present = self._get(key, required, default)
+        if not present:
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            raise UserError(f"'{self.where}{key}' must be {'an integer' if integer else 'a number'}, got {v!r}")
+        if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise UserError(f"'{self.where}{key}' = {v} is out of range [{lo}, {hi}]")
+        return v if integer else float(v)
+
+    def boolean(self, key, required=True, default=None):
+        v, present = self._get(key, required, default)
+        if present and not isinstance(v, bool):
+            raise UserError(f"'{self.where}{key}' must be true or false, got {v!r}")
+        return v
+
+    def string(self, key, required=True, default=None, choices=None):
+        v, present = self._get(key, required, default)
+        if present and not isinstance(v, str):
+            raise UserError(f"'{self.where}{key}' must be a string, got {v!r}")
+        if present and choices is not None and v not in choices:
+            raise UserError(f"'{self.where}{key}' = '{v}' is unknown; use one of: {', '.join(map(str, choices))}")
+        return v
+
+    def series(self, key, lo=None, hi=None, required=True, default=None, increasing=False):
+        v, present = self._get(key, required, default)
+        if not present:
+            return v
+        if not isinstance(v, list) or not v:
+            raise UserError(f"'{self.where}{key}' must be a non-empty array of numbers")
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise UserError(f"'{self.where}{key}[{i}]' must be a number, got {x!r}")
+            if (lo is not None and x < lo) or (hi is not None and x > hi):
+                raise UserError(f"'{self.where}{key}[{i}]' = {x} is out of range [{lo}, {hi}]")
+        if increasing and any(b <= a for a, b in zip(v, v[1:])):
+            raise UserError(f"'{self.where}{key}' breakpoints must be strictly increasing")
+        return tuple(float(x) for x in v)
+
+    def tables(self, key):
+        v, present = self._get(key, False, [])
+        if not isinstance(v, list):
+            raise UserError(f"'{self.where}{key}' must be an array of tables ([[{key}]])")
+        return [_Table(x, f"{self.where}{key}[{i}].") for i, x in enumerate(v)]
+
+    def table(self, key, required=True):
+        v, present = self._get(key, required, {})
+        return _Table(v, f"{self.where}{key}.")
+
+    def done(self):
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise UserError(f"unknown key '{self.where}{extra[0]}'")
+
+
+def _target(t: _Table, duration_s: float) -> Target:
+    gap = t.number("initial_gap_m", 0.5, 500.0)
+    lane = t.number("lane", integer=True)
+    if lane not in LANES:
+        raise UserError(f"'{t.where}lane' = {lane} is unknown; use -1, 0 or 1")
+    ts = t.series("speed_t_s", 0.0, None, increasing=True)
+    vs = t.series("speed_mps", 0.0, 70.0)
+    if len(ts) != len(vs):
+        raise UserError(f"'{t.where}speed_t_s' and '{t.where}speed_mps' must have the same length")
+    at = t.number("lane_change_at_s", 0.0, duration_s, required=False)
+    to = t.number("lane_change_to", integer=True, required=False)
+    if (at is None) != (to is None):
+        raise UserError(f"'{t.where}lane_change_at_s' and '{t.where}lane_change_to' go together")
+    if to is not None and to not in LANES:
+        raise UserError(f"'{t.where}lane_change_to' = {to} is unknown; use -1, 0 or 1")
+    dur = t.number("lane_change_duration_s", 0.5, 10.0, required=False, default=2.0)
+    amp = t.number("speed_sine_amplitude_mps", 0.0, 20.0, required=False, default=0.0)
+    period = t.number("speed_sine_period_s", 1.0, 600.0, required=False, default=20.0)
+    if amp and amp > min(vs):
+        raise UserError(f"'{t.where}speed_sine_amplitude_mps' = {amp} would make the speed negative")
+    length = t.number("length_m", 2.0, 20.0, required=False, default=4.5)
+    t.done()
+    return Target(gap, lane, ts, vs, at, to, dur, amp, period, length)
+
+
+def _event(e: _Table, duration_s: float) -> DriverEvent:
+    at = e.number("at_s", 0.0, duration_s)
+    action = e.string("action", choices=ACTIONS)
+    value, dur = 0.0, 0.0
+    if action in VALUE_ACTIONS:
+        lo, hi = VALUE_ACTIONS[action]
+        value = e.number("value", lo, hi)
+    elif action == "main_switch":
+        value = float(e.boolean("value"))
+    if action in ("brake_pedal", "accel_pedal"):
+        dur = e.number("duration_s", 0.0, duration_s, required=False, default=1.0)
+    e.done()
+    return DriverEvent(at, action, value, dur)
+
+
+def parse(data: dict, source: str) -> Scenario:
+    """Validate a parsed TOML document; raise UserError("<source>: <key>: <reason>")."""
+    try:
+        top = _Table(data, "")
+        name = top.string("name")
+        description = top.string("description", required=False, default="")
+        duration = top.number("duration_s", 0.1, 3600.0)
+        eg = top.table("ego")
+        ego = Ego(eg.number("initial_speed_mps", 0.0, 70.0), eg.number("set_speed_mps", 0.0, 70.0),
+                  eg.number("time_gap_s", 0.8, 3.0), eg.boolean("engaged", required=False, default=True))
+        eg.done()
+        targets = tuple(_target(t, duration) for t in top.tables("targets"))
+        road = top.table("road", required=False)
+        grade_t = road.series("grade_t_s", 0.0, None, required=False, default=(0.0,), increasing=True)
+        grade = road.series("grade", -0.3, 0.3, required=False, default=(0.0,))
+        if len(grade_t) != len(grade):
+            raise UserError("'road.grade_t_s' and 'road.grade' must have the same length")
+        road.done()
+        events = tuple(sorted((_event(e, duration) for e in top.tables("driver_events")), key=lambda e: e.at_s))
+        sensors = top.table("sensors", required=False)
+        noise = sensors.boolean("noise", required=False, default=True)
+        seed = sensors.number("seed", 0, 2**32 - 1, required=False, default=1, integer=True)
+        sensors.done()
+        vehicle = top.string("vehicle", required=False, default=None)
+        top.done()
+    except UserError as e:
+        raise UserError(f"{source}: {e}") from None
+    return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle)
+
+
+def _builtin_dir():
+    return resources.files("vehicle_sim") / "scenarios"
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def load(name_or_path: str | os.PathLike) -> Scenario:
+    """A built-in scenario by name, or any TOML file by path."""
+    s = str(name_or_path)
+    if s in builtin_names():
+        path = Path(str(_builtin_dir() / f"{s}.toml"))
+    elif s.endswith(".toml") or os.sep in s or Path(s).exists():
+        path = Path(s)
+    else:
+        raise UserError(f"unknown scenario '{s}'; run 'acc-hil scenarios' to list the built-ins, or give a .toml path")
+    return parse(read_toml(path), str(path))
