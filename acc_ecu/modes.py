@@ -24,12 +24,18 @@ class Engagement:
 
 
 def step_engagement(d: DriverInputs, speed_mps: float, faulted: bool, s: Engagement) -> Engagement:
-    """Next engagement state from this tick's driver inputs."""
+    """Next engagement state from this tick's driver inputs.
+
+    While faulted the ECU is not operational and latches no button: a press that
+    began during start-up (inputs still arriving) counts once the inputs are there.
+    """
+    if faulted:
+        return Engagement(False, s.set_speed_mps)
     set_edge = d.set_button and not s.set_pressed
     resume_edge = d.resume_button and not s.resume_pressed
     cancel_edge = d.cancel_button and not s.cancel_pressed
     engaged, set_speed = s.engaged, s.set_speed_mps
-    if not d.main_switch or faulted or cancel_edge or d.brake_pedal:
+    if not d.main_switch or cancel_edge or d.brake_pedal:
         engaged = False
     elif set_edge:
         engaged = True

@@ -19,6 +19,7 @@ from acc_ecu.upper import FollowState
 
 ACCEL_PEDAL_OVERRIDE_PCT = 3.0
 RESUME_FROM_STOP_MPS2 = 0.3
+LEAD_DRIVES_OFF_MPS = 0.5
 TIME_GAP_MIN_S, TIME_GAP_MAX_S, TIME_GAP_STEP_S = 0.8, 3.0, 0.05  # the DBC's TimeGapSetting range and scale
 
 
@@ -79,9 +80,10 @@ class AccStack:
         a_des = min(p.limits.a_max_mps2, max(p.limits.a_min_mps2, a_des))
         mode = Mode.FOLLOW if following else Mode.CRUISE
 
-        # Once held at a stop, stay held until the demand clearly asks to drive off: speed noise
-        # around the stop threshold must not release the brake.
-        holding = s.mode == Mode.STANDSTILL and a_des < RESUME_FROM_STOP_MPS2
+        # Once held at a stop, stay held until the lead drives off and the demand asks to follow:
+        # speed noise and the settling of the stop itself must not release the brake.
+        drive_off = target is not None and target.rel_speed_mps > LEAD_DRIVES_OFF_MPS and a_des > RESUME_FROM_STOP_MPS2
+        holding = s.mode == Mode.STANDSTILL and not drive_off
         stopping = inp.speed_mps < p.lower.standstill_speed_mps and a_des < 0.0
         if following and (holding or stopping):
             return out(Mode.STANDSTILL, self.lower.hold(), a_des), StackState(

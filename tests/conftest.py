@@ -1,0 +1,64 @@
+"""Shared fixtures: the real network, and SIL runs with their summary."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from acc_ecu.params import EcuParams
+from calibration.sil import run_sil
+from calibration.summary import summarize
+from dbc import Network
+from vehicle_sim import scenario as scenarios
+from vehicle_sim.vehicle import VehicleParams
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def network() -> Network:
+    return Network.load()
+
+
+def sil_summary(network: Network, sc, params: EcuParams | None = None, tick_s: float = 0.01):
+    """Run a scenario (name or Scenario) in SIL; return (summary, run data)."""
+    if isinstance(sc, str):
+        sc = scenarios.load(sc)
+    params = params or EcuParams()
+    data = run_sil(sc, params, VehicleParams(), tick_s, network)
+    return summarize(sc.name, params.controller, data.truth, data.truth_meta, data.frames, network, data.tick), data
+
+
+def acc_hil(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    """The installed CLI as a user runs it, in a real subprocess."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run([sys.executable, "-m", "calibration", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout, env=env)
+
+
+def write_scenario(path: Path, body: str) -> Path:
+    path.write_text(body)
+    return path
+
+
+FOLLOW_TOML = """
+name = "test-follow"
+duration_s = {duration}
+[ego]
+initial_speed_mps = 15.0
+set_speed_mps = 25.0
+time_gap_s = 1.5
+engaged = true
+[[targets]]
+initial_gap_m = {gap}
+lane = 0
+speed_t_s = [0.0, 3.0, 5.0]
+speed_mps = [15.0, 15.0, {lead_end}]
+[sensors]
+noise = {noise}
+seed = 3
+"""

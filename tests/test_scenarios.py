@@ -1,0 +1,90 @@
+"""Scenario files: every built-in loads; every kind of bad file is refused with its key."""
+
+from __future__ import annotations
+
+import pytest
+
+from hilbase.errors import UserError
+from vehicle_sim import scenario as scenarios
+
+TABLE3_AND_FIG20 = ["cruise-30kph", "cruise-40kph", "cruise-50kph", "cruise-60kph",
+                    "cut-in-30kph-lead-40kph", "cut-in-40kph-lead-30kph", "cut-in-50kph-lead-40kph",
+                    "lead-brakes-to-stop-30kph", "lead-brakes-to-stop-40kph",
+                    "stop-and-go-30kph", "stop-and-go-40kph",
+                    "cut-out-30kph-to-40kph", "cut-out-40kph-to-50kph",
+                    "lead-sinusoidal-ideal", "lead-sinusoidal-noisy"]
+
+GOOD = """
+name = "t"
+duration_s = 10.0
+[ego]
+initial_speed_mps = 11.1
+set_speed_mps = 13.9
+time_gap_s = 1.5
+[[targets]]
+initial_gap_m = 25.0
+lane = 0
+speed_t_s = [0.0, 5.0]
+speed_mps = [11.1, 0.0]
+lane_change_at_s = 2.0
+lane_change_to = 1
+[[driver_events]]
+at_s = 4.0
+action = "cancel"
+[[driver_events]]
+at_s = 1.0
+action = "set_speed"
+value = 12.0
+"""
+
+
+def test_every_report_scenario_is_built_in():
+    assert set(TABLE3_AND_FIG20) <= set(scenarios.builtin_names())
+    for name in scenarios.builtin_names():
+        sc = scenarios.load(name)
+        assert sc.name == name and sc.description and sc.duration_s > 0
+
+
+def test_good_file_parses_and_profiles_evaluate(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD)
+    sc = scenarios.load(p)
+    tg = sc.targets[0]
+    assert tg.speed_at(2.5) == pytest.approx(5.55)
+    assert tg.speed_at(99.0) == 0.0  # held at the end
+    assert tg.lane_at(1.0) == 0.0 and tg.lane_at(3.0) == pytest.approx(0.5) and tg.lane_at(9.0) == 1.0
+    assert [e.action for e in sc.driver_events] == ["set_speed", "cancel"]  # sorted by time
+    assert sc.noise is True and sc.seed == 1 and sc.ego.engaged is True
+
+
+@pytest.mark.parametrize("change, key", [
+    (("initial_speed_mps = 11.1", "initial_speed_mps = -1.0"), "ego.initial_speed_mps"),
+    (("lane = 0", "lane = 3"), "targets[0].lane"),
+    (("speed_t_s = [0.0, 5.0]", "speed_t_s = [0.0, 0.0]"), "targets[0].speed_t_s"),
+    (("speed_mps = [11.1, 0.0]", "speed_mps = [11.1, -2.0]"), "targets[0].speed_mps[1]"),
+    (("speed_mps = [11.1, 0.0]", "speed_mps = [11.1]"), "targets[0].speed_t_s"),
+    (("lane_change_to = 1", "lane_change_to = 7"), "targets[0].lane_change_to"),
+    (('action = "cancel"', 'action = "jump"'), "driver_events[0].action"),
+    (("time_gap_s = 1.5", "time_gap_s = 0.2"), "ego.time_gap_s"),
+    (("duration_s = 10.0", 'duration_s = "long"'), "duration_s"),
+    (("time_gap_s = 1.5", "time_gap_s = 1.5\ntime_gapp_s = 2.0"), "ego.time_gapp_s"),
+    (('name = "t"', ""), "name"),
+])
+def test_bad_values_are_refused_with_key(tmp_path, change, key):
+    p = tmp_path / "bad.toml"
+    p.write_text(GOOD.replace(*change))
+    with pytest.raises(UserError) as e:
+        scenarios.load(p)
+    msg = str(e.value)
+    assert key in msg and str(p) in msg and "\n" not in msg
+
+
+def test_malformed_toml_and_unknown_names(tmp_path):
+    p = tmp_path / "broken.toml"
+    p.write_text("name = [unclosed\n")
+    with pytest.raises(UserError, match="malformed TOML"):
+        scenarios.load(p)
+    with pytest.raises(UserError, match="unknown scenario 'no-such'"):
+        scenarios.load("no-such")
+    with pytest.raises(UserError, match="file not found"):
+        scenarios.load(tmp_path / "missing.toml")
