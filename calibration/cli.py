@@ -11,6 +11,7 @@ from calibration.run import TRACE_FORMATS, RunRequest, execute
 from calibration.summary import human
 from dbc.bus import resolve, serve
 from hilbase.cli import bus_options, user_errors
+from hilbase.errors import UserError
 from vehicle_sim import scenario as scenarios
 
 
@@ -40,6 +41,8 @@ def main():
 def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, controller, params_path, vehicle,
         no_noise, trace_format, dbc_path):
     """Run a closed-loop scenario: real time over a CAN bus by default, or --sil."""
+    if sil and (interface or channel or bitrate):
+        raise UserError("--sil runs in one process without a bus; drop -i/-c/-b, or drop --sil")
     spec = resolve(interface, channel, bitrate)
     try:
         summary = execute(RunRequest(scenario, tick_ms, spec, out_dir, sil, controller, params_path, vehicle,
