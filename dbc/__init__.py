@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import enum
+import functools
 import os
 import pathlib
 from collections.abc import Mapping
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 
 import can
 import cantools
-from cantools.autosar import apply_profile2_crc, check_profile2_crc
+from cantools.autosar import compute_profile2_crc
 from cantools.database.can.formats.arxml.end_to_end_properties import AutosarEnd2EndProperties
 from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
 
@@ -119,6 +120,14 @@ class Network:
             self._by_id[spec.frame_id] = spec
         self.names = tuple(self._specs)
         self._nodes = frozenset(node.name for node in db.nodes)
+        # cantools computes the CRC bit-serially in pure Python (~7 us, a third of a SIL run).
+        # It is a pure function of the payload, so remember recent results: a repeated payload
+        # (same content and counter) costs a dict lookup, and any changed byte is a new key.
+        self.crc = functools.lru_cache(maxsize=8192)(self._crc)
+
+    def _crc(self, protected: bytes, name: str) -> int:
+        """AUTOSAR E2E profile 2 CRC over bytes 1..7 (``protected``), as cantools computes it."""
+        return compute_profile2_crc(b"\x00" + protected, self._specs[name].message)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str] | None = None) -> Network:
@@ -191,7 +200,7 @@ class Network:
         if attribute is None:
             raise NetworkError(f'{where}: no BA_ "E2EDataID"')
         signals = {signal.name: signal for signal in message.signals}
-        # apply/check_profile2_crc hard-code these positions (byte 0, low nibble of byte 1)
+        # compute_profile2_crc hard-codes these positions (byte 0, low nibble of byte 1)
         for name, start, length in ((_CRC, 0, 8), (_COUNTER, 8, 4)):
             signal = signals.get(name)
             if (
@@ -263,10 +272,11 @@ class Transmitter:
         self._counters[name] = (counter + 1) & 0x0F
         values[_COUNTER] = counter
         # strict=False: the values are already clamped; cantools' range re-check costs ~half the encode
-        payload = spec.message.encode(values, scaling=True, strict=False)
+        payload = bytearray(spec.message.encode(values, scaling=True, strict=False))
+        payload[0] = self._network.crc(bytes(payload[1:]), name)
         return can.Message(
             arbitration_id=spec.frame_id,
-            data=apply_profile2_crc(payload, spec.message),
+            data=payload,
             is_extended_id=False,
             timestamp=timestamp,
             dlc=_FRAME_BYTES,
@@ -298,6 +308,7 @@ class Receiver:
 
     def __init__(self, network: Network) -> None:
         self._by_id = network._by_id
+        self._crc = network.crc
         self._last: dict[str, int] = {}
         self.counts = {name: collections.Counter() for name in network.names}
 
@@ -319,7 +330,7 @@ class Receiver:
             return Decoded(name, {}, E2EStatus.CRC_ERROR, data[1] & 0x0F if len(data) > 1 else 0, 0)
         counter = data[1] & 0x0F
         lost = 0
-        if not check_profile2_crc(data, spec.message):
+        if self._crc(bytes(data[1:]), name) != data[0]:
             status = E2EStatus.CRC_ERROR
         else:
             last = self._last.get(name)

@@ -45,8 +45,11 @@ class SimNode:
         self.tx = {node: network.transmitter(node) for node in ("CHASSIS", "HMI", "RADAR", "CAMERA")}
         self.sender = {n: network.message(n).senders[0] for n in SCHEDULE}
         ms = dt_s * 1000.0
-        self.cycle_steps = {n: max(1, int(round(network.cycle_time_s(n) / dt_s))) for n in SCHEDULE}
-        self.offset_steps = {n: int(round(off / ms)) for n, off in SCHEDULE.items()}
+        cycle = {n: max(1, int(round(network.cycle_time_s(n) / dt_s))) for n in SCHEDULE}
+        offset = {n: int(round(off / ms)) for n, off in SCHEDULE.items()}
+        # The send pattern repeats every lcm of the cycles: look it up instead of testing every frame each step.
+        self._pattern = [tuple(n for n in SCHEDULE if (k - offset[n]) % cycle[n] == 0)
+                         for k in range(math.lcm(*cycle.values()))]
         self.ecu_throttle_v = vehicle.throttle_v_closed
         self.ecu_brake_bar = 0.0
         self.record_every = max(1, int(round(record_dt_s / dt_s)))
@@ -84,10 +87,7 @@ class SimNode:
         ys = [float(y) for y in tr.y_m[:, n]]
         return gaps, rel, ys
 
-    def _frames(self, n: int, stamp: float) -> list[can.Message]:
-        due = [name for name, c in self.cycle_steps.items() if (n - self.offset_steps[name]) % c == 0]
-        if not due:
-            return []
+    def _frames(self, due: tuple[str, ...], n: int, stamp: float) -> list[can.Message]:
         t = n * self.dt_s
         out = []
         radar = camera = None
@@ -132,11 +132,13 @@ class SimNode:
         """Emit the frames due and integrate, step by step, up to ``t_end_s``; frames stamped ``stamp + t``."""
         frames: list[can.Message] = []
         last = min(self.n_steps, int(math.floor(t_end_s / self.dt_s + 1e-9)))
-        grade_const = self._grade_const
+        grade_const, pattern = self._grade_const, self._pattern
         while self.n <= last:
             n = self.n
             t = n * self.dt_s
-            frames += self._frames(n, stamp)
+            due = pattern[n % len(pattern)]
+            if due:
+                frames += self._frames(due, n, stamp)
             self._record(n)
             grade = grade_const if grade_const is not None else self.scenario.grade_at(t)
             self.state = self.vehicle.step(self.state, self._command(t), grade)

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import NamedTuple
 
 from hilbase import params as hparams
 from hilbase.errors import UserError
@@ -44,8 +45,9 @@ class VehicleParams:
     length_m: float = param(4.7, 2.0, 20.0, "m", "body length (for the world, not the dynamics)")
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleState:
+class VehicleState(NamedTuple):
+    """A NamedTuple, not a dataclass: one is made every millisecond and tuples build fastest."""
+
     x_m: float = 0.0
     v_mps: float = 0.0
     a_mps2: float = 0.0
@@ -53,8 +55,7 @@ class VehicleState:
     brake_bar: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
+class Command(NamedTuple):
     """Actuator demand at the vehicle: what the ECU asked for, merged with the driver's pedals."""
 
     throttle_v: float = 0.0
