@@ -2,7 +2,7 @@
 
 Values the report gives are marked [report]; the rest are our choices, plausible
 for a mid-size passenger car, and all can be overridden from a TOML file whose
-tables mirror these dataclasses (see ``acc_ecu/default_params.toml``).
+tables mirror these dataclasses (``acc-hil params`` prints them all as such a file).
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ class DriverInputs:
     resume_button: bool = False
     cancel_button: bool = False
     set_speed_request_mps: float = 0.0
-    time_gap_s: float = 1.5
+    time_gap_s: float = 0.0  # 0 = no setting received yet
     brake_pedal: bool = False
     accel_pedal_pct: float = 0.0
 

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import click
 
+from acc_ecu.__main__ import load_params
 from calibration.run import TRACE_FORMATS, RunRequest, execute
 from calibration.summary import human
 from dbc.bus import resolve, serve
+from hilbase import params as hparams
 from hilbase.cli import bus_options, user_errors
 from hilbase.errors import UserError
 from vehicle_sim import scenario as scenarios
@@ -59,6 +61,15 @@ def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, c
 def bus(host, port):
     """Start the embedded CAN bus alone; prints the channel to pass with -i remote -c."""
     serve(host, port)
+
+
+@main.command()
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
+              help="Show this calibration file over the defaults.")
+@user_errors
+def params(params_path):
+    """Print the ECU calibration as TOML: every parameter with unit, range and meaning."""
+    click.echo(hparams.to_toml(load_params(params_path, None)), nl=False)
 
 
 @main.command("scenarios")

@@ -148,3 +148,9 @@ def test_set_pressed_during_start_up_engages_once_inputs_are_complete(network, e
         ecu.receive(f, 0.01)
     ecu.tick(0.01)
     assert ecu.last_outputs.mode == Mode.FOLLOW
+
+
+def test_params_print_as_toml_that_loads_back(tmp_path):
+    p = tmp_path / "all.toml"
+    p.write_text(hparams.to_toml(EcuParams()))
+    assert hparams.load(EcuParams, p) == EcuParams()
