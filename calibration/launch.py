@@ -24,13 +24,19 @@ from hilbase.errors import UserError
 READY_TIMEOUT_S = 15.0
 
 
-class _FirstFrame(can.Listener):
+class _Watch(can.Listener):
+    """Notices the ECU's first status frame, and a receive error (the bus went away)."""
+
     def __init__(self, frame_id: int):
         self.frame_id, self.seen = frame_id, threading.Event()
+        self.error: Exception | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.arbitration_id == self.frame_id:
             self.seen.set()
+
+    def on_error(self, exc: Exception) -> None:
+        self.error = exc
 
 
 def _python(module: str, *args: str, **kw) -> subprocess.Popen:
@@ -46,6 +52,16 @@ def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = 5
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+def _close(bus: can.BusABC) -> None:
+    """Shut our bus connection down even if the server is already gone (Ctrl-C reaches it too)."""
+    try:
+        bus.shutdown()
+    except OSError:
+        # python-can-remote's shutdown fails on a dead socket; finish python-can's own part of it
+        # so the bus is not shut down again (and fails again) when it is garbage-collected.
+        can.BusABC.shutdown(bus)
 
 
 def _child_error(proc: subprocess.Popen, what: str) -> UserError:
@@ -77,7 +93,7 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
             bus_proc, spec = start_embedded_bus()
         bus = open_bus(spec)
         logger = can.Logger(str(trace_path))
-        ready = _FirstFrame(network.frame_id("ACC_STATUS"))
+        ready = _Watch(network.frame_id("ACC_STATUS"))
         notifier = can.Notifier(bus, [logger, ready], timeout=0.1)
         common = [*spec.args(), *(["--dbc", dbc_path] if dbc_path else [])]
         ecu_args = [*common, "--tick-ms", str(tick_ms), "--stats-out", str(out_dir / "ecu_stats.json")]
@@ -100,6 +116,8 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
             raise UserError(f"the simulator did not finish within {duration_s + 30.0:.0f} s") from None
         if sim.returncode != 0:
             raise _child_error(sim, "simulator")
+        if ready.error is not None:
+            raise UserError(f"lost the bus ({spec.describe()}) during the run: {ready.error}")
         time.sleep(0.05)  # let the last frames reach the logger
         _stop(ecu)
         if ecu.returncode not in (0, -signal.SIGINT):
@@ -112,6 +130,6 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
         elif logger is not None:
             logger.stop()
         if bus is not None:
-            bus.shutdown()
+            _close(bus)
         _stop(bus_proc, signal.SIGTERM)
     return {"truth": out_dir / "truth.npz", "ecu_stats": out_dir / "ecu_stats.json"}

@@ -99,3 +99,15 @@ def test_ecu_and_simulator_processes_refuse_without_a_bus():
         import sys
         r = subprocess.run([sys.executable, "-m", module, "-i", "embedded"], capture_output=True, text=True, timeout=60)
         _refused(r, "acc-hil bus")
+
+
+def test_python_can_environment_config_chooses_the_interface(tmp_path):
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, CAN_INTERFACE="socketcan", CAN_CHANNEL="vcan0")
+    r = subprocess.run([sys.executable, "-m", "calibration", "run", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60, env=env)
+    if r.returncode == 0:
+        pytest.skip("this machine has a working vcan0")
+    _refused(r, "'socketcan'", "'vcan0'")

@@ -115,3 +115,49 @@ def test_socketcan_vcan0_closed_loop(tmp_path):
     r = acc_hil("run", "-i", "socketcan", "-c", "vcan0", "--scenario", str(sc), "--out", str(tmp_path / "o"), "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["frames_logged"] > 2000
+
+
+REQUIRED_SUMMARY_KEYS = {"scenario", "controller", "duration_s", "collision", "min_gap_m", "min_ttc_s",
+                         "rms_distance_error_m", "rms_rel_speed_mps", "max_accel_mps2", "min_accel_mps2",
+                         "jerk_p95_mps3", "mode_switches", "actuator_overlap_ticks", "final_speed_mps",
+                         "frames_logged", "tick"}
+
+
+def test_summary_has_every_required_key(realtime_run):
+    _, _, summary = realtime_run
+    assert REQUIRED_SUMMARY_KEYS <= set(summary)
+    assert {"period_mean_ms", "jitter_p99_ms", "overruns"} <= set(summary["tick"])
+
+
+def _session_members(sid: int) -> list[int]:
+    import os
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.getsid(int(entry)) == sid:
+                    pids.append(int(entry))
+            except (ProcessLookupError, PermissionError):
+                pass
+    return pids
+
+
+def test_ctrl_c_stops_every_child(tmp_path):
+    """SIGINT to the foreground process group, as a terminal's Ctrl-C sends it: nothing is left running."""
+    import os
+    import signal
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "calibration", "run", "--scenario", "cruise-30kph",
+                             "--out", str(tmp_path / "o")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.monotonic() + 30.0
+    while len(_session_members(proc.pid)) < 4 and time.monotonic() < deadline:  # acc-hil, bus, ECU, simulator
+        time.sleep(0.2)
+    assert len(_session_members(proc.pid)) >= 4, "the run did not start its three children"
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.wait(30)
+    assert proc.returncode == 130
+    time.sleep(0.5)
+    assert _session_members(proc.pid) == []
+    assert "Traceback" not in proc.stderr.read().decode()
