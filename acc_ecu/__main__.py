@@ -2,30 +2,17 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import click
 
 from acc_ecu.node import EcuNode
-from acc_ecu.params import EcuParams
+from acc_ecu.params import load_params
 from acc_ecu.runtime import run
 from dbc import Network
 from dbc.bus import open_bus, resolve
-from hilbase import params as hparams
-from hilbase.cli import bus_options, user_errors
-from hilbase.errors import UserError
-
-
-def load_params(path: str | None, controller: str | None) -> EcuParams:
-    """The calibration file over the defaults, with ``--controller`` on top."""
-    p = hparams.load(EcuParams, path)
-    if controller is not None:
-        p = dataclasses.replace(p, controller=controller)
-        p.check()
-    return p
+from hilbase.cli import bus_options, run_command, user_errors
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -44,11 +31,7 @@ def main(interface, channel, bitrate, tick_ms, params_path, controller, dbc_path
     """Run the ACC ECU: read sensor frames, run the stack every tick, send actuator and status frames."""
     params = load_params(params_path, controller)
     network = Network.load(dbc_path)
-    spec = resolve(interface, channel, bitrate)
-    if spec.embedded:
-        raise UserError("the ECU process needs a running bus: start one with 'acc-hil bus' and pass "
-                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
-    bus = open_bus(spec)
+    bus = open_bus(resolve(interface, channel, bitrate))
     node = EcuNode(network, params, tick_ms / 1000.0)
     try:
         stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True))
@@ -62,4 +45,4 @@ def main(interface, channel, bitrate, tick_ms, params_path, controller, dbc_path
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_command(main)

@@ -26,6 +26,8 @@ INPUT_SOURCES: dict[str, FaultSource] = {
     **{n: FaultSource.CAMERA for n in CAMERA_FRAMES},
 }
 OUTPUT_FRAMES = ("ACC_THROTTLE", "ACC_BRAKE", "ACC_STATUS")
+# An input that went stale while its frames kept coming but failed E2E is reported as that failure.
+_STALE_BECAUSE = {E2EStatus.CRC_ERROR: FaultReason.E2E_CRC, E2EStatus.COUNTER_REPEATED: FaultReason.E2E_COUNTER}
 NODE = "ACC_ECU"
 
 
@@ -44,12 +46,13 @@ class EcuNode:
         self.last_outputs: EcuOutputs | None = None
 
     def receive(self, msg: can.Message, now_s: float) -> None:
-        """Take one frame; frames failing their CRC are kept out of the inputs (and remembered)."""
+        """Take one frame. A CRC failure or a repeated counter (a frozen sender) does not refresh
+        the input, so such an input goes stale and the fault names why; lost frames are tolerated."""
         dec = self.rx.decode(msg)
         if dec is None or dec.name not in INPUT_SOURCES:
             return
         self.last_status[dec.name] = dec.status
-        if dec.status is not E2EStatus.CRC_ERROR:
+        if dec.status is E2EStatus.OK or dec.status is E2EStatus.COUNTER_SKIPPED:
             self.latest[dec.name] = (dec.signals, now_s)
 
     def _supervise(self, now_s: float) -> tuple[FaultReason, FaultSource]:
@@ -58,8 +61,7 @@ class EcuNode:
             if got is None:
                 return FaultReason.INPUT_MISSING, source
             if now_s - got[1] > self.age_limit_s[name]:
-                crc = self.last_status.get(name) is E2EStatus.CRC_ERROR
-                return (FaultReason.E2E_CRC if crc else FaultReason.INPUT_STALE), source
+                return _STALE_BECAUSE.get(self.last_status.get(name), FaultReason.INPUT_STALE), source
         return FaultReason.NONE, FaultSource.NONE
 
     def inputs(self, now_s: float) -> EcuInputs:
@@ -115,6 +117,6 @@ def _signals(name: str, o: EcuOutputs) -> dict[str, float]:
     if name == "ACC_BRAKE":
         return {"BrakeActive": int(o.brake_active), "EmergencyBrake": 0, "BrakePressure": o.brake_bar}
     return {"Mode": int(o.mode), "TargetDetected": int(o.target_detected), "SetSpeed": o.set_speed_mps,
-            "TimeGap": o.time_gap_s, "FaultReason": int(o.fault), "FCW": 0, "TakeOverRequest": 0,
+            "TimeGap": o.time_gap_s, "FaultReason": int(o.fault), "FCW": 0, "TakeOverRequest": int(o.take_over_request),
             "AccelRequest": o.accel_request_mps2, "DesiredGap": o.desired_gap_m,
             "FaultSource": int(o.fault_source)}

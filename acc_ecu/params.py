@@ -7,8 +7,10 @@ tables mirror these dataclasses (``acc-hil params`` prints them all as such a fi
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
+from hilbase import params as hparams
 from hilbase.params import param
 
 G_MPS2 = 9.80665
@@ -47,6 +49,15 @@ class CruiseParams:
     k_speed_per_s: float = param(0.35, 0.05, 2.0, "1/s", "speed-error gain")
     mode_hysteresis_mps2: float = param(0.05, 0.0, 1.0, "m/s^2",
                                         "margin before cruise/follow arbitration changes its choice")
+
+
+@dataclass(frozen=True)
+class ModeParams:
+    """Driver override and stop & go thresholds."""
+
+    accel_pedal_override_pct: float = param(3.0, 0.0, 50.0, "%", "accelerator pedal above this overrides ACC")
+    resume_accel_mps2: float = param(0.3, 0.0, 2.0, "m/s^2", "demand that releases the standstill hold")
+    lead_drives_off_mps: float = param(0.5, 0.1, 5.0, "m/s", "lead must pull away this fast to release the hold")
 
 
 @dataclass(frozen=True)
@@ -89,6 +100,8 @@ class PerceptionParams:
     max_range_m: float = param(150.0, 10.0, 250.0, "m", "ignore objects farther away")
     camera_min_confidence_pct: float = param(50.0, 0.0, 100.0, "%", "camera object usable above this")
     match_distance_m: float = param(4.0, 0.5, 20.0, "m", "radar and camera objects match within this")
+    camera_lane_margin_m: float = param(1.0, 0.0, 2.0, "m",
+                                        "a radar object this far outside the lane is in-lane if the camera says so")
 
 
 @dataclass(frozen=True)
@@ -107,6 +120,7 @@ class EcuParams:
     plant: PlantParams = field(default_factory=PlantParams)
     lqr: LqrParams = field(default_factory=LqrParams)
     cruise: CruiseParams = field(default_factory=CruiseParams)
+    modes: ModeParams = field(default_factory=ModeParams)
     limits: LimitParams = field(default_factory=LimitParams)
     lower: LowerParams = field(default_factory=LowerParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
@@ -118,3 +132,12 @@ class EcuParams:
 
         if self.controller not in REGISTRY:
             raise UserError(f"'controller' = '{self.controller}' is unknown; known: {', '.join(REGISTRY)}")
+
+
+def load_params(path: str | None = None, controller: str | None = None) -> EcuParams:
+    """The calibration file over the defaults, with a controller choice on top."""
+    p = hparams.load(EcuParams, path)
+    if controller is not None:
+        p = dataclasses.replace(p, controller=controller)
+        p.check()
+    return p

@@ -102,3 +102,4 @@ class EcuOutputs:
     desired_gap_m: float
     fault: FaultReason
     fault_source: FaultSource
+    take_over_request: bool = False

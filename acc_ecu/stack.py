@@ -10,16 +10,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from acc_ecu import upper
-from acc_ecu.lower.simple_map import MapState, SimpleMap
+from acc_ecu.lower import Actuation, LowerController
+from acc_ecu.lower.simple_map import SimpleMap
 from acc_ecu.modes import Engagement, step_engagement
 from acc_ecu.params import EcuParams
-from acc_ecu.perception.target import select_target
+from acc_ecu.perception.target import Target, select_target
 from acc_ecu.signals import EcuInputs, EcuOutputs, FaultReason, Mode
 from acc_ecu.upper import FollowState
 
-ACCEL_PEDAL_OVERRIDE_PCT = 3.0
-RESUME_FROM_STOP_MPS2 = 0.3
-LEAD_DRIVES_OFF_MPS = 0.5
 TIME_GAP_MIN_S, TIME_GAP_MAX_S, TIME_GAP_STEP_S = 0.8, 3.0, 0.05  # the DBC's TimeGapSetting range and scale
 
 
@@ -28,14 +26,15 @@ class StackState:
     engagement: Engagement = Engagement()
     mode: Mode = Mode.OFF
     following: bool = False
+    take_over: bool = False
     upper: Any = None
-    lower: MapState = MapState()
+    lower: Any = None
 
 
 class AccStack:
     def __init__(self, params: EcuParams, tick_s: float):
         self.params, self.tick_s = params, tick_s
-        self.lower = SimpleMap(params.lower, tick_s)
+        self.lower: LowerController = SimpleMap(params.lower, tick_s)
         # Designed up front for every time-gap setting the HMI can send, so no tick pays for a design.
         n = int(round((TIME_GAP_MAX_S - TIME_GAP_MIN_S) / TIME_GAP_STEP_S)) + 1
         self._controllers = [upper.build(params, tick_s, TIME_GAP_MIN_S + i * TIME_GAP_STEP_S) for i in range(n)]
@@ -46,25 +45,28 @@ class AccStack:
         return self._controllers[min(max(k, 0), len(self._controllers) - 1)]
 
     def initial_state(self) -> StackState:
-        return StackState()
+        return StackState(lower=self.lower.initial_state())
 
     def step(self, inp: EcuInputs, s: StackState) -> tuple[EcuOutputs, StackState]:
         p = self.params
         d = inp.driver
         faulted = inp.fault != FaultReason.NONE
         eng = step_engagement(d, inp.speed_mps, faulted, s.engagement)
+        # A fault while engaged asks the driver to take over until the inputs are back.
+        take_over = faulted and (s.take_over or s.engagement.engaged)
         time_gap = d.time_gap_s if d.time_gap_s > 0.0 else p.spacing.default_time_gap_s
         desired_gap = time_gap * inp.speed_mps + p.spacing.d0_m
         target = None if faulted else select_target(inp.radar, inp.camera, p.perception)
 
-        def out(mode: Mode, act, a_req: float = 0.0) -> EcuOutputs:
+        def out(mode: Mode, act: Actuation, a_req: float = 0.0) -> EcuOutputs:
             return EcuOutputs(act.throttle_v, act.throttle_active, act.brake_bar, act.brake_active, mode,
                               target is not None, eng.set_speed_mps, time_gap, a_req, desired_gap,
-                              inp.fault, inp.fault_source)
+                              inp.fault, inp.fault_source, take_over)
 
+        reset_lower = self.lower.initial_state()
         if faulted or not d.main_switch or not eng.engaged:
             mode = Mode.FAULT if faulted else (Mode.STANDBY if d.main_switch else Mode.OFF)
-            return out(mode, self.lower.idle()), StackState(eng, mode)
+            return out(mode, self.lower.idle()), StackState(eng, mode, take_over=take_over, lower=reset_lower)
 
         a_cruise = p.cruise.k_speed_per_s * (eng.set_speed_mps - inp.speed_mps)
         following, a_des, ustate = False, a_cruise, None
@@ -80,15 +82,21 @@ class AccStack:
         a_des = min(p.limits.a_max_mps2, max(p.limits.a_min_mps2, a_des))
         mode = Mode.FOLLOW if following else Mode.CRUISE
 
-        # Once held at a stop, stay held until the lead drives off and the demand asks to follow:
-        # speed noise and the settling of the stop itself must not release the brake.
-        drive_off = target is not None and target.rel_speed_mps > LEAD_DRIVES_OFF_MPS and a_des > RESUME_FROM_STOP_MPS2
-        holding = s.mode == Mode.STANDSTILL and not drive_off
-        stopping = inp.speed_mps < p.lower.standstill_speed_mps and a_des < 0.0
-        if following and (holding or stopping):
+        if following and self._stays_stopped(inp, target, a_des, s.mode):
             return out(Mode.STANDSTILL, self.lower.hold(), a_des), StackState(
-                eng, Mode.STANDSTILL, following, ustate, MapState())
-        if d.accel_pedal_pct > ACCEL_PEDAL_OVERRIDE_PCT:
-            return out(mode, self.lower.idle(), a_des), StackState(eng, mode, following, ustate, MapState())
+                eng, Mode.STANDSTILL, following, False, ustate, reset_lower)
+        if d.accel_pedal_pct > p.modes.accel_pedal_override_pct:
+            return out(mode, self.lower.idle(), a_des), StackState(eng, mode, following, False, ustate, reset_lower)
         act, lstate = self.lower.step(a_des, inp.speed_mps, inp.accel_mps2, s.lower)
-        return out(mode, act, a_des), StackState(eng, mode, following, ustate, lstate)
+        return out(mode, act, a_des), StackState(eng, mode, following, False, ustate, lstate)
+
+    def _stays_stopped(self, inp: EcuInputs, target: Target, a_des: float, mode: Mode) -> bool:
+        """Stop behind the lead, then hold until it drives off and the demand asks to follow.
+
+        Speed noise around the stop threshold and the settling of the stop itself
+        must not release the brake, hence the two different conditions.
+        """
+        m = self.params.modes
+        if mode == Mode.STANDSTILL:
+            return not (target.rel_speed_mps > m.lead_drives_off_mps and a_des > m.resume_accel_mps2)
+        return inp.speed_mps < self.params.lower.standstill_speed_mps and a_des < 0.0

@@ -1,5 +1,5 @@
 """`python -m calibration` is `acc-hil`."""
 
-from calibration.cli import main
+from calibration.cli import entry
 
-main()
+entry()

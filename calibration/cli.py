@@ -7,12 +7,12 @@ from pathlib import Path
 
 import click
 
-from acc_ecu.__main__ import load_params
+from acc_ecu.params import load_params
 from calibration.run import TRACE_FORMATS, RunRequest, execute
 from calibration.summary import human
 from dbc.bus import resolve, serve
 from hilbase import params as hparams
-from hilbase.cli import bus_options, user_errors
+from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.errors import UserError
 from vehicle_sim import scenario as scenarios
 
@@ -80,3 +80,8 @@ def list_scenarios():
     width = max(map(len, names))
     for name in names:
         click.echo(f"{name:<{width}}  {scenarios.load(name).description}")
+
+
+def entry() -> None:
+    """The ``acc-hil`` console script."""
+    run_command(main)

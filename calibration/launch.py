@@ -64,21 +64,28 @@ def _close(bus: can.BusABC) -> None:
         can.BusABC.shutdown(bus)
 
 
-def _child_error(proc: subprocess.Popen, what: str) -> UserError:
-    err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.stderr else []
+def _child_error(log: Path, proc: subprocess.Popen, what: str) -> UserError:
+    """The child's own one-line error if it printed one, else its last line, else its exit code."""
+    err = log.read_text(errors="replace").strip().splitlines() if log.exists() else []
     line = next((l for l in reversed(err) if l.startswith("error:")), err[-1] if err else f"exit {proc.returncode}")
     return UserError(f"{what} stopped: {line.removeprefix('error: ')}")
 
 
-def start_embedded_bus(host: str = "127.0.0.1") -> tuple[subprocess.Popen, BusSpec]:
+def start_embedded_bus(log: Path, host: str = "127.0.0.1") -> tuple[subprocess.Popen, BusSpec]:
     """Start `acc-hil bus` on a free port; return the process and the spec clients use."""
-    proc = _python("calibration", "bus", "--host", host, "--port", "0", stdout=subprocess.PIPE,
-                   stderr=subprocess.PIPE)
-    line = proc.stdout.readline().decode().strip()
+    with log.open("wb") as err:
+        proc = _python("calibration", "bus", "--host", host, "--port", "0", stdout=subprocess.PIPE, stderr=err)
+    line = proc.stdout.readline().decode().strip()  # its only line on stdout: the channel URL
     if not line.startswith("ws://"):
         _stop(proc)
-        raise _child_error(proc, "embedded bus")
+        raise _child_error(log, proc, "embedded bus")
     return proc, BusSpec("remote", line)
+
+
+def _start(module: str, args: list[str], log: Path) -> subprocess.Popen:
+    """A child whose stderr goes to a log file (a pipe nobody reads could fill and block it)."""
+    with log.open("wb") as err:
+        return _python(module, *args, stdout=subprocess.DEVNULL, stderr=err)
 
 
 def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, tick_ms: int,
@@ -90,7 +97,7 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
     bus = notifier = logger = None
     try:
         if spec.embedded:
-            bus_proc, spec = start_embedded_bus()
+            bus_proc, spec = start_embedded_bus(out_dir / "bus.log")
         bus = open_bus(spec)
         logger = can.Logger(str(trace_path))
         ready = _Watch(network.frame_id("ACC_STATUS"))
@@ -99,29 +106,30 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
         ecu_args = [*common, "--tick-ms", str(tick_ms), "--stats-out", str(out_dir / "ecu_stats.json")]
         ecu_args += ["--params", params_path] if params_path else []
         ecu_args += ["--controller", controller] if controller else []
-        ecu = _python("acc_ecu", *ecu_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        ecu_log, sim_log = out_dir / "ecu.log", out_dir / "sim.log"
+        ecu = _start("acc_ecu", ecu_args, ecu_log)
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not ready.seen.wait(0.05):
             if ecu.poll() is not None:
-                raise _child_error(ecu, "ECU")
+                raise _child_error(ecu_log, ecu, "ECU")
             if time.monotonic() > deadline:
                 raise UserError(f"the ECU sent no ACC_STATUS frame within {READY_TIMEOUT_S:.0f} s on {spec.describe()}")
         sim_args = [*common, "--scenario", scenario, "--truth-out", str(out_dir / "truth.npz")]
         sim_args += ["--vehicle", vehicle] if vehicle else []
         sim_args += ["--no-noise"] if no_noise else []
-        sim = _python("vehicle_sim", *sim_args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        sim = _start("vehicle_sim", sim_args, sim_log)
         try:
             sim.wait(duration_s + 30.0)
         except subprocess.TimeoutExpired:
             raise UserError(f"the simulator did not finish within {duration_s + 30.0:.0f} s") from None
         if sim.returncode != 0:
-            raise _child_error(sim, "simulator")
+            raise _child_error(sim_log, sim, "simulator")
         if ready.error is not None:
             raise UserError(f"lost the bus ({spec.describe()}) during the run: {ready.error}")
         time.sleep(0.05)  # let the last frames reach the logger
         _stop(ecu)
         if ecu.returncode not in (0, -signal.SIGINT):
-            raise _child_error(ecu, "ECU")
+            raise _child_error(ecu_log, ecu, "ECU")
     finally:
         for p in (sim, ecu):
             _stop(p)

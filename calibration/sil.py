@@ -35,18 +35,11 @@ class RunData:
     wall_s: float
 
 
-def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: float = 0.01,
-            network: Network | None = None, keep_frames: bool = True, epoch: float | None = None) -> RunData:
-    """Run the scenario to its end as fast as the CPU allows."""
-    network = network or Network.load()
-    ecu = EcuNode(network, params, tick_s)
-    sim = SimNode(network, sc, vehicle)
-    epoch = time.time() if epoch is None else epoch
-    sim.truth.t0_epoch = epoch
+def lockstep(ecu: EcuNode, sim: SimNode, tick_s: float, epoch: float) -> tuple[list[can.Message], list[float]]:
+    """Drive both nodes to the end of the scenario; return every frame and the CPU time of each ECU tick."""
     frames: list[can.Message] = []
     compute: list[float] = []
     clock = time.perf_counter
-    wall0 = clock()
     k = 0
     while not sim.finished:
         t = k * tick_s
@@ -58,17 +51,29 @@ def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: flo
         compute.append(clock() - c0)
         for m in out:
             sim.receive(m)
-        if keep_frames:
-            frames += sent
-            frames += out
+        frames += sent
+        frames += out
         k += 1
-    wall = clock() - wall0
+    return frames, compute
+
+
+def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: float = 0.01,
+            network: Network | None = None) -> RunData:
+    """Run the scenario to its end as fast as the CPU allows."""
+    network = network or Network.load()
+    ecu = EcuNode(network, params, tick_s)
+    sim = SimNode(network, sc, vehicle)
+    epoch = time.time()
+    sim.truth.t0_epoch = epoch
+    wall0 = time.perf_counter()
+    frames, compute = lockstep(ecu, sim, tick_s, epoch)
+    wall = time.perf_counter() - wall0
     comp = np.asarray(compute) * 1e3
-    tick = {"ticks": k, "period_nominal_ms": tick_s * 1e3, "period_mean_ms": tick_s * 1e3,
-            "jitter_p50_ms": 0.0, "jitter_p99_ms": 0.0,
+    tick = {"ticks": len(compute), "period_nominal_ms": tick_s * 1e3, "period_mean_ms": tick_s * 1e3,
+            "jitter_p50_ms": 0.0, "jitter_p99_ms": 0.0, "lateness_p99_ms": 0.0,
             "compute_p50_ms": float(np.percentile(comp, 50)), "compute_p99_ms": float(np.percentile(comp, 99)),
             "overruns": int((comp > tick_s * 1e3).sum()), "clock": "simulated"}
-    return RunData(sim.truth.arrays(), sim.truth.meta(), frames, tick, wall)
+    return RunData(sim.truth_arrays(), sim.truth.meta(), frames, tick, wall)
 
 
 def write_trace(frames, path: str | Path) -> int:

@@ -18,10 +18,7 @@ import can
 import numpy as np
 
 from acc_ecu.signals import FaultReason, Mode
-from dbc import Network
-
-ACTIVE_EPS = 1e-6
-
+from dbc import E2EStatus, Network
 
 @dataclass
 class Series:
@@ -65,7 +62,7 @@ def ecu_series(frames: Iterable[can.Message], network: Network, t0_epoch: float)
         if name is None:
             continue
         dec = rx.decode(m)
-        if dec is None or not dec.ok and dec.status.name == "CRC_ERROR":
+        if dec is None or dec.status is E2EStatus.CRC_ERROR:
             continue
         rows[name].append(dec.signals)
         times[name].append(m.timestamp - t0_epoch)

@@ -67,8 +67,8 @@ def resolve(interface: str | None, channel: str | None, bitrate: int | None) -> 
 def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
     """Open the bus or raise a one-line UserError naming interface and channel."""
     if spec.embedded:
-        raise UserError("the embedded bus must be started first (acc-hil bus) and reached with "
-                        "-i remote -c ws://127.0.0.1:PORT/")
+        raise UserError("this process needs a running bus: start the embedded one with 'acc-hil bus' and pass "
+                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
     config = dict(kwargs)
     if spec.bitrate is not None:
         config["bitrate"] = spec.bitrate

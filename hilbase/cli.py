@@ -31,3 +31,20 @@ def user_errors(f):
             click.echo(f"error: {e}", err=True)
             sys.exit(2)
     return wrapper
+
+
+def run_command(cmd: click.Command, args: list[str] | None = None) -> None:
+    """Run a click command as a program; a usage error is one ``error:`` line and exit 2.
+
+    Click's own handling prints three lines (usage, hint, error); a calibration
+    engineer scripting runs wants the one that says what is wrong.
+    """
+    try:
+        rv = cmd.main(args, standalone_mode=False)
+    except click.UsageError as e:
+        hint = f" (see '{e.ctx.command_path} --help')" if e.ctx is not None else ""
+        click.echo(f"error: {e.format_message()}{hint}", err=True)
+        sys.exit(2)
+    except click.Abort:
+        sys.exit(130)
+    sys.exit(rv if isinstance(rv, int) else 0)

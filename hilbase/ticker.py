@@ -1,8 +1,8 @@
 """Fixed-period scheduling against absolute deadlines, with the timing statistics an ECU reports.
 
-Deadlines are ``t0 + k * period`` so error never accumulates (no drift); a tick
-that starts more than a period late is an overrun and the missed slots are
-skipped rather than run back to back.
+Deadlines are ``t0 + k * period`` so error never accumulates (no drift). A tick
+whose work is still running at the next deadline is an overrun; if it ran past
+more than one deadline, the missed slots are skipped rather than run back to back.
 """
 
 from __future__ import annotations
@@ -65,10 +65,11 @@ class Ticker:
         if now < deadline:
             self._sleep(deadline - now)
             now = self._clock()
+        elif self._start is not None:
+            self.stats.overruns += 1  # the last tick's work ran into this deadline
         late = now - deadline
         if late > self.period_s:
             skipped = int(late // self.period_s)
-            self.stats.overruns += 1
             self._k += skipped
             deadline += skipped * self.period_s
             late = now - deadline

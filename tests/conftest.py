@@ -34,7 +34,7 @@ def sil_summary(network: Network, sc, params: EcuParams | None = None, tick_s: f
 
 
 def acc_hil(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    """The installed CLI as a user runs it, in a real subprocess."""
+    """`acc-hil` in a real subprocess (as `python -m calibration`, the same entry point)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run([sys.executable, "-m", "calibration", *args], capture_output=True, text=True,
                           cwd=cwd, timeout=timeout, env=env)

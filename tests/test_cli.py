@@ -76,6 +76,13 @@ def test_malformed_dbc(tmp_path):
 def test_unknown_interface(tmp_path):
     r = acc_hil("run", "-i", "nosuchbus", "--out", str(tmp_path / "o"))
     _refused(r, "unknown CAN interface 'nosuchbus'")
+    assert not (tmp_path / "o").exists()
+
+
+def test_output_folder_that_cannot_be_made(tmp_path):
+    (tmp_path / "file").write_text("")
+    r = acc_hil("run", "--sil", "--scenario", "cruise-30kph", "--out", str(tmp_path / "file" / "o"))
+    _refused(r, "cannot create the output folder")
 
 
 def test_unreachable_bus_names_interface_and_channel(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from acc_ecu.signals import Mode
 from conftest import FOLLOW_TOML, sil_summary
 from test_scenarios import TABLE3_AND_FIG20
 from vehicle_sim import scenario as scenarios
@@ -77,3 +78,97 @@ def test_noise_is_seeded_and_deterministic(network):
     assert np.array_equal(da.truth["ego_speed_mps"], db.truth["ego_speed_mps"])
     ideal, di = sil_summary(network, "lead-sinusoidal-ideal")
     assert not np.array_equal(da.truth["ego_accel_mps2"], di.truth["ego_accel_mps2"])
+
+
+DRIVER_TOML = """
+name = "driver-events"
+duration_s = 40.0
+[ego]
+initial_speed_mps = 15.0
+set_speed_mps = 20.0
+time_gap_s = 1.5
+[[targets]]
+initial_gap_m = 27.5
+lane = 0
+speed_t_s = [0.0]
+speed_mps = [15.0]
+[[driver_events]]
+at_s = 8.0
+action = "time_gap"
+value = 2.5
+[[driver_events]]
+at_s = 20.0
+action = "cancel"
+[[driver_events]]
+at_s = 26.0
+action = "resume"
+[[driver_events]]
+at_s = 33.0
+action = "brake_pedal"
+duration_s = 0.5
+[sensors]
+noise = false
+"""
+
+
+def test_driver_time_gap_cancel_resume_and_brake_pedal(network, tmp_path):
+    p = tmp_path / "d.toml"
+    p.write_text(DRIVER_TOML)
+    from calibration.summary import ecu_series
+    s, data = sil_summary(network, scenarios.load(p))
+    st = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"]
+    mode = lambda t: st.at(np.array([t]), "Mode")[0]
+    t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
+    at = lambda x: int(np.searchsorted(t, x))
+    assert mode(7.0) == Mode.FOLLOW
+    assert gap[at(19.5)] == pytest.approx(2.5 * 15.0 + 5.0, abs=1.0)  # the longer time gap was taken up
+    assert mode(21.0) == Mode.STANDBY and mode(25.0) == Mode.STANDBY  # cancelled
+    thr = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_THROTTLE"]
+    assert thr.at(np.array([24.0]), "ThrottleActive")[0] == 0  # nothing commanded while off
+    assert v[at(25.9)] < v[at(20.0)]  # coasting
+    assert mode(28.0) == Mode.FOLLOW  # resumed
+    assert mode(34.0) == Mode.STANDBY  # the brake pedal cancels
+    assert not s["collision"]
+
+
+def test_accel_pedal_overrides_while_pressed(network, tmp_path):
+    p = tmp_path / "a.toml"
+    p.write_text(DRIVER_TOML.split("[[driver_events]]")[0]
+                 + '[[driver_events]]\nat_s = 10.0\naction = "accel_pedal"\nvalue = 40.0\nduration_s = 3.0\n'
+                 + "[sensors]\nnoise = false\n")
+    s, data = sil_summary(network, scenarios.load(p))
+    t, v = data.truth["t_s"], data.truth["ego_speed_mps"]
+    at = lambda x: int(np.searchsorted(t, x))
+    assert v[at(13.0)] > v[at(10.0)] + 1.0  # the driver accelerates past the ACC's choice
+    assert abs(v[-1] - 15.0) < 0.1 and not s["collision"]  # and ACC takes over again afterwards
+
+
+def test_a_20_ms_tick_follows_too(network, tmp_path):
+    s, data = sil_summary(network, _scenario(tmp_path, gap=35.0), tick_s=0.02)
+    t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
+    assert s["tick"]["ticks"] == pytest.approx(50 * s["duration_s"], abs=2)
+    assert np.max(np.abs(gap[t > 30.0] - (1.5 * v[t > 30.0] + 5.0))) < 0.3
+
+
+def test_cut_ins_switch_from_cruise_to_following(network):
+    for name in ("cut-in-30kph-lead-40kph", "cut-in-40kph-lead-30kph", "cut-in-50kph-lead-40kph"):
+        s, data = sil_summary(network, name)
+        assert s["mode_switches"] == 1 and s["following_s"] > 20.0, name
+        assert not s["collision"]
+
+
+def test_the_simulator_releases_the_actuators_when_the_ecu_falls_silent(network):
+    from vehicle_sim.node import SimNode
+    from vehicle_sim.vehicle import VehicleParams
+    sc = scenarios.load("cruise-60kph")
+    sim = SimNode(network, sc, VehicleParams())
+    tx = network.transmitter("ACC_ECU")
+    for k in range(50):  # 0.5 s of an ECU asking for strong throttle, then nothing
+        sim.advance(k * 0.01)
+        sim.receive(tx.encode("ACC_THROTTLE", {"ThrottleActive": 1, "ThrottleVoltage": 4.0}))
+        sim.receive(tx.encode("ACC_BRAKE", {}))
+    assert sim.ecu_throttle_v == pytest.approx(4.0, abs=0.01)
+    sim.advance(0.49 + 0.025)
+    assert sim.ecu_throttle_v == pytest.approx(4.0, abs=0.01)  # within three cycles: still held
+    sim.advance(0.49 + 0.045)
+    assert sim.ecu_throttle_v == VehicleParams().throttle_v_closed

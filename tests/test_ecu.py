@@ -154,3 +154,39 @@ def test_params_print_as_toml_that_loads_back(tmp_path):
     p = tmp_path / "all.toml"
     p.write_text(hparams.to_toml(EcuParams()))
     assert hparams.load(EcuParams, p) == EcuParams()
+
+
+def test_a_frozen_sender_repeating_its_counter_is_a_fault(network, ecu_and_tx):
+    ecu, tx = ecu_and_tx
+    t = 0.0
+    frozen = None
+    while t < 0.5:
+        for f in _sensor_frames(network, tx):
+            if network.name_of(f.arbitration_id) == "RADAR_OBJ_1" and t > 0.1:
+                frozen = frozen or f  # the same frame, counter and all, again and again
+                f = frozen
+            ecu.receive(f, t)
+        ecu.tick(t)
+        t = round(t + TICK, 6)
+    assert ecu.rx.counts["RADAR_OBJ_1"][E2EStatus.COUNTER_REPEATED] > 30
+    o = ecu.last_outputs
+    assert (o.mode, o.fault, o.fault_source) == (Mode.FAULT, FaultReason.E2E_COUNTER, FaultSource.RADAR)
+    assert o.take_over_request  # it was engaged when the fault hit
+
+
+def test_target_selection_keeps_cars_in_the_next_lane_out():
+    from acc_ecu.params import PerceptionParams
+    from acc_ecu.perception.target import select_target
+    from acc_ecu.signals import CameraObject, RadarObject
+    p = PerceptionParams()
+    lead = RadarObject(30.0, 0.0, 0.2, 1)
+    beside = RadarObject(27.0, 0.0, 3.5, 2)          # next lane, nearer
+    cam = (CameraObject(30.5, 0.0, 1, 90.0, 1), CameraObject(27.2, 0.0, 2, 90.0, 2))
+    assert select_target((lead, beside), cam, p).object_id == 1
+    cutting_in = RadarObject(20.0, -1.0, 2.3, 3)     # just outside the lane, camera already says ego lane
+    cam_in = cam + (CameraObject(20.3, -1.0, 1, 90.0, 3),)
+    assert select_target((lead, beside, cutting_in), cam_in, p).object_id == 3
+    assert select_target((lead, beside, cutting_in), cam, p).object_id == 1
+    # Radar dropout: the camera alone, only when it is confident.
+    assert select_target((), (CameraObject(25.0, 0.0, 1, 90.0, 4),), p).gap_m == 25.0
+    assert select_target((), (CameraObject(25.0, 0.0, 1, 20.0, 4),), p) is None

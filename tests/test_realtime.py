@@ -39,11 +39,17 @@ def test_embedded_bus_carries_frames_between_clients_on_loopback(embedded_bus):
         assert a.recv(0.2) is None  # no echo of one's own frames
 
 
+# Following, the lead slows down, then leaves the lane: FOLLOW -> CRUISE within 9 s.
+RT_TOML = FOLLOW_TOML.format(duration=9.0, gap=24.0, lead_end=12.0, noise="false").replace(
+    "speed_mps = [15.0, 15.0, 12.0]",
+    "speed_mps = [15.0, 15.0, 12.0]\nlane_change_at_s = 6.0\nlane_change_to = 1\nlane_change_duration_s = 1.5")
+
+
 @pytest.fixture(scope="module")
 def realtime_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("rt")
     sc = d / "short.toml"
-    sc.write_text(FOLLOW_TOML.format(duration=8.0, gap=24.0, lead_end=12.0, noise="false"))
+    sc.write_text(RT_TOML)
     r = acc_hil("run", "--scenario", str(sc), "--out", str(d / "out"), "--json", timeout=90)
     assert r.returncode == 0, r.stderr
     return sc, d / "out", json.loads(r.stdout)
@@ -73,14 +79,16 @@ def test_realtime_agrees_with_sil(network, realtime_run):
     truth, _ = load(out / "truth.npz")
     t = data.truth["t_s"]
     v_rt = np.interp(t, truth["t_s"], truth["ego_speed_mps"])
-    g_rt = np.interp(t, truth["t_s"], truth["gap_m"])
+    g_rt = np.interp(t, truth["t_s"], np.where(np.isfinite(truth["gap_m"]), truth["gap_m"], np.nan))
     assert np.max(np.abs(v_rt - data.truth["ego_speed_mps"])) < 0.15
-    assert np.max(np.abs(g_rt - data.truth["gap_m"])) < 0.4
+    in_lane = np.isfinite(data.truth["gap_m"])
+    assert np.array_equal(np.isfinite(g_rt[1:-1]), in_lane[1:-1])  # the lead leaves at the same time
+    assert np.max(np.abs(g_rt - data.truth["gap_m"])[in_lane]) < 0.4
     for key, tol in [("min_gap_m", 0.3), ("rms_distance_error_m", 0.3), ("final_speed_mps", 0.1),
                      ("min_accel_mps2", 0.25), ("max_accel_mps2", 0.25)]:
         assert rt[key] == pytest.approx(sil[key], abs=tol), key
     assert rt["collision"] == sil["collision"] is False
-    assert rt["actuator_overlap_ticks"] == 0 and rt["mode_switches"] == sil["mode_switches"]
+    assert rt["actuator_overlap_ticks"] == 0 and rt["mode_switches"] == sil["mode_switches"] == 1
 
 
 @pytest.mark.parametrize("fmt", ["asc", "log"])

@@ -6,6 +6,7 @@ import pytest
 
 from hilbase.errors import UserError
 from vehicle_sim import scenario as scenarios
+from vehicle_sim.world import LANE_WIDTH_M, target_trajectories
 
 TABLE3_AND_FIG20 = ["cruise-30kph", "cruise-40kph", "cruise-50kph", "cruise-60kph",
                     "cut-in-30kph-lead-40kph", "cut-in-40kph-lead-30kph", "cut-in-50kph-lead-40kph",
@@ -45,16 +46,38 @@ def test_every_report_scenario_is_built_in():
         assert sc.name == name and sc.description and sc.duration_s > 0
 
 
-def test_good_file_parses_and_profiles_evaluate(tmp_path):
+def test_good_file_parses_and_trajectories_follow_the_profiles(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
     sc = scenarios.load(p)
-    tg = sc.targets[0]
-    assert tg.speed_at(2.5) == pytest.approx(5.55)
-    assert tg.speed_at(99.0) == 0.0  # held at the end
-    assert tg.lane_at(1.0) == 0.0 and tg.lane_at(3.0) == pytest.approx(0.5) and tg.lane_at(9.0) == 1.0
     assert [e.action for e in sc.driver_events] == ["set_speed", "cancel"]  # sorted by time
     assert sc.noise is True and sc.seed == 1 and sc.ego.engaged is True
+    dt = 0.001
+    tr = target_trajectories(sc, dt, int(sc.duration_s / dt) + 1)
+    at = lambda t: int(round(t / dt))
+    assert tr.v_mps[0, at(2.5)] == pytest.approx(5.55)
+    assert tr.v_mps[0, at(9.0)] == 0.0  # held at the end
+    # Position integrates speed: 25 m + the area under the ramp from 11.1 m/s to 0 over 5 s.
+    assert tr.x_m[0, at(9.0)] == pytest.approx(25.0 + 0.5 * 11.1 * 5.0, abs=1e-3)
+    # Lane change to +1 (left) from 2 s over the default 2 s, half-way at 3 s.
+    assert tr.y_m[0, at(1.0)] == 0.0
+    assert tr.y_m[0, at(3.0)] == pytest.approx(0.5 * LANE_WIDTH_M)
+    assert tr.y_m[0, at(9.0)] == pytest.approx(LANE_WIDTH_M)
+
+
+def test_sinusoidal_speed_and_sensor_noise_settings(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD.replace("lane_change_at_s = 2.0\nlane_change_to = 1\n",
+                              "speed_sine_amplitude_mps = 2.0\nspeed_sine_period_s = 8.0\n")
+                 .replace("speed_mps = [11.1, 0.0]", "speed_mps = [11.1, 11.1]")
+                 + "[sensors]\nseed = 9\nradar_range_m = 0.5\n")
+    sc = scenarios.load(p)
+    tr = target_trajectories(sc, 0.001, 10001)
+    assert tr.v_mps[0, 2000] == pytest.approx(11.1 + 2.0)  # a quarter period in
+    assert sc.sensor_noise.radar_range_m == 0.5 and sc.seed == 9
+    p.write_text(GOOD + "[sensors]\nradar_range_m = -0.5\n")
+    with pytest.raises(UserError, match=r"sensors\.radar_range_m"):
+        scenarios.load(p)
 
 
 @pytest.mark.parametrize("change, key", [

@@ -45,3 +45,15 @@ def test_an_overrun_skips_the_missed_slots_and_is_counted():
     assert times[:4] == pytest.approx([0.0, 0.01, 0.02, 0.03])
     assert times[4] == pytest.approx(0.06)  # slots 0.04 and 0.05 were skipped, not run back to back
     assert times[5] == pytest.approx(0.07)
+
+
+def test_a_tick_that_runs_into_the_next_deadline_is_an_overrun_without_skipping():
+    c = SimClock()
+    tk = Ticker(0.01, c.clock, c.sleep)
+    times = []
+    for k in range(5):
+        times.append(tk.wait())
+        c.now += 0.015 if k == 1 else 0.001  # tick 1 takes 1.5 periods
+    assert tk.stats.overruns == 1
+    assert times == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04])  # late once, nothing skipped
+    assert max(tk.stats.lateness_s) == pytest.approx(0.0052)  # 0.2 ms late start + 15 ms work - 10 ms

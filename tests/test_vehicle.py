@@ -36,8 +36,10 @@ def test_throttle_reaches_a_steady_speed_and_brakes_stop_without_reversing():
     assert cruising.v_mps == pytest.approx(v_ss, abs=0.1)
     stopped = _drive(Command(p.throttle_v_closed, 40.0), 10.0, 10.0)
     assert stopped.v_mps == 0.0 and stopped.a_mps2 == 0.0
-    held_on_hill = _drive(Command(p.throttle_v_closed, 40.0), 0.0, 5.0, grade=0.1)
-    assert held_on_hill.v_mps == 0.0
+    rolls_downhill = _drive(Command(p.throttle_v_closed, 0.0), 0.0, 2.0, grade=-0.1)
+    assert rolls_downhill.v_mps > 1.0
+    held_downhill = _drive(Command(p.throttle_v_closed, 40.0), 0.0, 5.0, grade=-0.1)
+    assert held_downhill.v_mps == 0.0
 
 
 def test_actuator_lags():

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import sys
 
 import click
 
 from dbc import Network
 from dbc.bus import open_bus, resolve
-from hilbase.cli import bus_options, user_errors
-from hilbase.errors import UserError
+from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.ticker import StopFlag
 from vehicle_sim import scenario as scenarios
+from vehicle_sim import truth
 from vehicle_sim.node import SimNode
 from vehicle_sim.runtime import run
 from vehicle_sim.vehicle import load_vehicle
@@ -34,23 +33,19 @@ def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path
         sc = sc.without_noise()
     veh = load_vehicle(vehicle or sc.vehicle)
     network = Network.load(dbc_path)
-    spec = resolve(interface, channel, bitrate)
-    if spec.embedded:
-        raise UserError("the simulator process needs a running bus: start one with 'acc-hil bus' and pass "
-                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
     node = SimNode(network, sc, veh)
-    bus = open_bus(spec)
+    bus = open_bus(resolve(interface, channel, bitrate))
     flag = StopFlag()
     try:
         stats = run(bus, node, lambda: flag.stop)
     finally:
         bus.shutdown()
     if truth_out:
-        node.truth.save(truth_out)
+        truth.save(truth_out, node.truth_arrays(), node.truth.meta())
     s = stats.summary()
     click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, loop jitter p99 {s['jitter_p99_ms']:.3f} ms, "
                f"overruns {s['overruns']}", err=True)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_command(main)

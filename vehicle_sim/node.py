@@ -4,7 +4,9 @@
 truth recorder. It integrates at a fixed step (1 ms default); every frame it
 sends is due on that grid at its DBC cycle time, with a small fixed offset per
 frame so they do not all leave in the same millisecond. Actuator frames from the
-ECU take effect from the next step.
+ECU take effect from the next step; when they stop coming (ECU dead or hung) the
+actuators fall back to closed throttle and no brake after three cycle times, as
+a real actuator interface does.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ class SimNode:
         self.vehicle = Vehicle(vehicle, dt_s)
         self.state = VehicleState(v_mps=scenario.ego.initial_speed_mps)
         self.traj = target_trajectories(scenario, dt_s, self.n_steps + 1)
-        self.sensors = Sensors(scenario.noise, scenario.seed)
+        self.sensors = Sensors(scenario.noise, scenario.seed, scenario.sensor_noise)
         self.driver = Driver(scenario)
         self._pedal_events = any(e.action in ("brake_pedal", "accel_pedal") for e in scenario.driver_events)
         self.rx = network.receiver()
@@ -52,8 +54,11 @@ class SimNode:
                          for k in range(math.lcm(*cycle.values()))]
         self.ecu_throttle_v = vehicle.throttle_v_closed
         self.ecu_brake_bar = 0.0
+        self._actuator_rx_n = {"ACC_THROTTLE": -1, "ACC_BRAKE": -1}
+        self._actuator_timeout_n = {n: 3 * int(round(network.cycle_time_s(n) / dt_s)) for n in self._actuator_rx_n}
         self.record_every = max(1, int(round(record_dt_s / dt_s)))
-        self.truth = TruthRecorder(len(scenario.targets))
+        self.truth = TruthRecorder()
+        self._behind_m = [-(t.length_m + vehicle.length_m) for t in scenario.targets]
         self.n = 0
         self._grade_const = scenario.grade[0] if len(scenario.grade) == 1 else None
 
@@ -73,6 +78,7 @@ class SimNode:
         if dec is None or dec.status is E2EStatus.CRC_ERROR:
             return
         s = dec.signals
+        self._actuator_rx_n[dec.name] = self.n
         if dec.name == "ACC_THROTTLE":
             self.ecu_throttle_v = s["ThrottleVoltage"] if s["ThrottleActive"] else self.vehicle.p.throttle_v_closed
         else:
@@ -110,6 +116,11 @@ class SimNode:
         return out
 
     def _command(self, t: float) -> Command:
+        rx, timeout = self._actuator_rx_n, self._actuator_timeout_n
+        if self.n - rx["ACC_THROTTLE"] > timeout["ACC_THROTTLE"]:
+            self.ecu_throttle_v = self.vehicle.p.throttle_v_closed
+        if self.n - rx["ACC_BRAKE"] > timeout["ACC_BRAKE"]:
+            self.ecu_brake_bar = 0.0
         if not self._pedal_events:
             return Command(self.ecu_throttle_v, self.ecu_brake_bar)
         pedals = self.driver.pedals(t)
@@ -123,10 +134,18 @@ class SimNode:
         gap_ahead, lead_v = math.inf, math.nan
         for i in range(tr.x_m.shape[0]):
             g = float(tr.x_m[i, n]) - s.x_m
-            if g > -self.scenario.targets[i].length_m and in_path(float(tr.y_m[i, n])) and g < gap_ahead:
+            if g > self._behind_m[i] and in_path(float(tr.y_m[i, n])) and g < gap_ahead:
                 gap_ahead, lead_v = g, float(tr.v_mps[i, n])
         self.truth.step(n * self.dt_s, gap_ahead, n % self.record_every == 0, s, lead_v,
                         self.ecu_throttle_v, self.ecu_brake_bar)
+
+    def truth_arrays(self) -> dict[str, np.ndarray]:
+        """Recorded ego rows plus every target's position, speed and lateral offset at the same times."""
+        out = self.truth.arrays()
+        rows = np.arange(out["t_s"].size) * self.record_every
+        tr = self.traj
+        out.update(target_x_m=tr.x_m[:, rows], target_speed_mps=tr.v_mps[:, rows], target_y_m=tr.y_m[:, rows])
+        return out
 
     def advance(self, t_end_s: float, stamp: float = 0.0) -> list[can.Message]:
         """Emit the frames due and integrate, step by step, up to ``t_end_s``; frames stamped ``stamp + t``."""

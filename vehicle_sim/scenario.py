@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -17,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from hilbase.errors import UserError
-from hilbase.params import read_toml
+from hilbase.params import from_mapping, read_toml
+from vehicle_sim.sensors import SensorNoise
 
 LANES = (-1, 0, 1)
 BUTTON_ACTIONS = ("set", "resume", "cancel")
@@ -46,20 +48,6 @@ class Target:
     sine_period_s: float = 20.0
     length_m: float = 4.5
 
-    def speed_at(self, t_s: float) -> float:
-        v = float(np.interp(t_s, self.speed_t_s, self.speed_mps))
-        if self.sine_amplitude_mps:
-            v += self.sine_amplitude_mps * math.sin(2.0 * math.pi * t_s / self.sine_period_s)
-        return max(v, 0.0)
-
-    def lane_at(self, t_s: float) -> float:
-        """Lane position as a real number: smooth (half-cosine) during a lane change."""
-        if self.lane_change_at_s is None or t_s <= self.lane_change_at_s:
-            return float(self.lane)
-        u = min(1.0, (t_s - self.lane_change_at_s) / self.lane_change_duration_s)
-        blend = 0.5 - 0.5 * math.cos(math.pi * u)
-        return self.lane + (self.lane_change_to - self.lane) * blend
-
 
 @dataclass(frozen=True)
 class DriverEvent:
@@ -82,12 +70,12 @@ class Scenario:
     noise: bool
     seed: int
     vehicle: str | None = None
+    sensor_noise: SensorNoise = SensorNoise()
 
     def grade_at(self, t_s: float) -> float:
         return float(np.interp(t_s, self.grade_t_s, self.grade))
 
     def without_noise(self) -> "Scenario":
-        from dataclasses import replace
         return replace(self, noise=False)
 
 
@@ -224,12 +212,15 @@ def parse(data: dict, source: str) -> Scenario:
         sensors = top.table("sensors", required=False)
         noise = sensors.boolean("noise", required=False, default=True)
         seed = sensors.number("seed", 0, 2**32 - 1, required=False, default=1, integer=True)
-        sensors.done()
+        sigmas = {k: v for k, v in sensors.data.items() if k not in sensors.used}
+        sensor_noise = from_mapping(SensorNoise, sigmas, "sensors.")
+        sensors.used.update(sigmas)
         vehicle = top.string("vehicle", required=False, default=None)
         top.done()
     except UserError as e:
         raise UserError(f"{source}: {e}") from None
-    return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle)
+    return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle,
+                    sensor_noise)
 
 
 def _builtin_dir():

@@ -2,7 +2,8 @@
 
 Rows are kept every ``record_dt`` (10 ms by default); the minimum gap and the
 collision flag are tracked at every integration step, so a brief contact between
-two recorded rows is not missed.
+two recorded rows is not missed. Saved as one ``.npz``: the ego columns below,
+``target_*`` arrays (one row per target), and a JSON ``meta`` string.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ COLUMNS = ("t_s", "ego_x_m", "ego_speed_mps", "ego_accel_mps2", "gap_m", "lead_s
 
 
 class TruthRecorder:
-    def __init__(self, n_targets: int):
+    def __init__(self):
         self.rows: list[tuple[float, ...]] = []
         self.min_gap_m = math.inf
         self.collision = False
@@ -39,12 +40,13 @@ class TruthRecorder:
     def meta(self) -> dict:
         return {"min_gap_m": self.min_gap_m, "collision": self.collision, "t0_epoch": self.t0_epoch}
 
-    def save(self, path: str | Path) -> None:
-        np.savez(path, **self.arrays(), meta=json.dumps(self.meta()))
+
+def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
+    np.savez(path, **arrays, meta=json.dumps(meta))
 
 
 def load(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     with np.load(path) as z:
-        arrays = {c: z[c] for c in COLUMNS}
+        arrays = {k: z[k] for k in z.files if k != "meta"}
         meta = json.loads(str(z["meta"]))
     return arrays, meta

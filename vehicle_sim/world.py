@@ -9,10 +9,12 @@ stays in lane 0. Gaps are bumper to bumper.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vehicle_sim.scenario import Scenario
+if TYPE_CHECKING:
+    from vehicle_sim.scenario import Scenario
 
 LANE_WIDTH_M = 3.5
 CAR_WIDTH_M = 1.8

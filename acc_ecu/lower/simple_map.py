@@ -15,15 +15,14 @@ from dataclasses import dataclass
 from acc_ecu.lower import Actuation
 from acc_ecu.params import G_MPS2, LowerParams
 
-IDLE = Actuation(0.0, False, 0.0, False)
-
-
 @dataclass(frozen=True, slots=True)
 class MapState:
     correction_mps2: float = 0.0
 
 
 class SimpleMap:
+    """A :class:`~acc_ecu.lower.LowerController`."""
+
     def __init__(self, p: LowerParams, tick_s: float):
         self.p, self.tick_s = p, tick_s
         self._drag = 0.5 * p.air_density_kgpm3 * p.cda_m2

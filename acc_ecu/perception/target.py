@@ -2,9 +2,11 @@
 
 Radar gives range and range rate precisely but only a lateral offset; the camera
 knows lanes. A radar object is in-lane when its offset is inside the lane, or when
-a camera object it matches (by distance) is assigned to the ego lane. The nearest
-in-lane radar object wins; a confident ego-lane camera object with no radar match
-is used alone (radar dropout), with the camera's coarser range.
+it is just outside (by at most ``camera_lane_margin_m``, as a car is while it cuts
+in) and a camera object at the same distance is assigned to the ego lane. A car
+well inside the next lane stays out whatever the camera sees near it. The nearest
+in-lane radar object wins; a confident ego-lane camera object is used alone only
+when the radar has nothing in the lane (radar dropout), with its coarser range.
 """
 
 from __future__ import annotations
@@ -29,8 +31,10 @@ def select_target(radar: tuple[RadarObject, ...], camera: tuple[CameraObject, ..
     for r in radar:
         if r.range_m <= 0.0 or r.range_m > p.max_range_m:
             continue
-        in_lane = abs(r.lateral_m) <= p.lane_half_width_m or any(
-            abs(c.distance_m - r.range_m) <= p.match_distance_m for c in cam_ego)
+        lateral = abs(r.lateral_m)
+        in_lane = lateral <= p.lane_half_width_m or (
+            lateral <= p.lane_half_width_m + p.camera_lane_margin_m
+            and any(abs(c.distance_m - r.range_m) <= p.match_distance_m for c in cam_ego))
         if in_lane and (best is None or r.range_m < best.gap_m):
             best = Target(r.range_m, r.range_rate_mps, r.object_id)
     if best is not None:
