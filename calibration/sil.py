@@ -64,7 +64,7 @@ def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: flo
     ecu = EcuNode(network, params, tick_s)
     sim = SimNode(network, sc, vehicle)
     epoch = time.time()
-    sim.truth.t0_epoch = epoch
+    sim.recorder.t0_epoch = epoch
     wall0 = time.perf_counter()
     frames, compute = lockstep(ecu, sim, tick_s, epoch)
     wall = time.perf_counter() - wall0
@@ -73,7 +73,7 @@ def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: flo
             "jitter_p50_ms": 0.0, "jitter_p99_ms": 0.0, "lateness_p99_ms": 0.0,
             "compute_p50_ms": float(np.percentile(comp, 50)), "compute_p99_ms": float(np.percentile(comp, 99)),
             "overruns": int((comp > tick_s * 1e3).sum()), "clock": "simulated"}
-    return RunData(sim.truth_arrays(), sim.truth.meta(), frames, tick, wall)
+    return RunData(*sim.truth(), frames, tick, wall)
 
 
 def write_trace(frames, path: str | Path) -> int:

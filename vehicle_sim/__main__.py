@@ -41,7 +41,7 @@ def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path
     finally:
         bus.shutdown()
     if truth_out:
-        truth.save(truth_out, node.truth_arrays(), node.truth.meta())
+        truth.save(truth_out, *node.truth())
     s = stats.summary()
     click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, loop jitter p99 {s['jitter_p99_ms']:.3f} ms, "
                f"overruns {s['overruns']}", err=True)

@@ -22,7 +22,7 @@ from vehicle_sim.scenario import Scenario
 from vehicle_sim.sensors import CAMERA_SLOTS, RADAR_SLOTS, Sensors
 from vehicle_sim.truth import TruthRecorder
 from vehicle_sim.vehicle import Command, Vehicle, VehicleParams, VehicleState
-from vehicle_sim.world import in_path, target_trajectories
+from vehicle_sim.world import CAR_WIDTH_M, target_trajectories
 
 RADAR_FRAMES = tuple(f"RADAR_OBJ_{k + 1}" for k in range(RADAR_SLOTS))
 CAMERA_FRAMES = tuple(f"CAMERA_OBJ_{k + 1}" for k in range(CAMERA_SLOTS))
@@ -57,8 +57,9 @@ class SimNode:
         self._actuator_rx_n = {"ACC_THROTTLE": -1, "ACC_BRAKE": -1}
         self._actuator_timeout_n = {n: 3 * int(round(network.cycle_time_s(n) / dt_s)) for n in self._actuator_rx_n}
         self.record_every = max(1, int(round(record_dt_s / dt_s)))
-        self.truth = TruthRecorder()
-        self._behind_m = [-(t.length_m + vehicle.length_m) for t in scenario.targets]
+        self.recorder = TruthRecorder(dt_s, self.record_every)
+        # A target overlaps the ego car from its rear bumper at the ego's front to both lengths behind.
+        self._behind_m = np.array([-(t.length_m + vehicle.length_m) for t in scenario.targets])
         self.n = 0
         self._grade_const = scenario.grade[0] if len(scenario.grade) == 1 else None
 
@@ -129,23 +130,10 @@ class SimNode:
         brake = max(self.ecu_brake_bar, p.driver_brake_bar if pedals.brake else 0.0)
         return Command(throttle, brake)
 
-    def _record(self, n: int) -> None:
-        tr, s = self.traj, self.state
-        gap_ahead, lead_v = math.inf, math.nan
-        for i in range(tr.x_m.shape[0]):
-            g = float(tr.x_m[i, n]) - s.x_m
-            if g > self._behind_m[i] and in_path(float(tr.y_m[i, n])) and g < gap_ahead:
-                gap_ahead, lead_v = g, float(tr.v_mps[i, n])
-        self.truth.step(n * self.dt_s, gap_ahead, n % self.record_every == 0, s, lead_v,
-                        self.ecu_throttle_v, self.ecu_brake_bar)
-
-    def truth_arrays(self) -> dict[str, np.ndarray]:
-        """Recorded ego rows plus every target's position, speed and lateral offset at the same times."""
-        out = self.truth.arrays()
-        rows = np.arange(out["t_s"].size) * self.record_every
+    def truth(self) -> tuple[dict[str, np.ndarray], dict]:
+        """Ground-truth arrays (ego rows plus every target's trajectory) and meta, up to now."""
         tr = self.traj
-        out.update(target_x_m=tr.x_m[:, rows], target_speed_mps=tr.v_mps[:, rows], target_y_m=tr.y_m[:, rows])
-        return out
+        return self.recorder.finish(tr.x_m, tr.v_mps, tr.y_m, self._behind_m, CAR_WIDTH_M)
 
     def advance(self, t_end_s: float, stamp: float = 0.0) -> list[can.Message]:
         """Emit the frames due and integrate, step by step, up to ``t_end_s``; frames stamped ``stamp + t``."""
@@ -158,8 +146,10 @@ class SimNode:
             due = pattern[n % len(pattern)]
             if due:
                 frames += self._frames(due, n, stamp)
-            self._record(n)
             grade = grade_const if grade_const is not None else self.scenario.grade_at(t)
-            self.state = self.vehicle.step(self.state, self._command(t), grade)
+            cmd = self._command(t)
+            s = self.state
+            self.recorder.step(s.x_m, s.v_mps, s.a_mps2, cmd.throttle_v, cmd.brake_bar, s.brake_bar)
+            self.state = self.vehicle.step(s, cmd, grade)
             self.n += 1
         return frames

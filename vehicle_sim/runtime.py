@@ -21,7 +21,7 @@ def run(bus: can.BusABC, node: SimNode, should_stop=lambda: False) -> TickStats:
     """Run the scenario to its end in real time; return the loop's timing statistics."""
     ticker = Ticker(LOOP_S)
     epoch = time.time()
-    node.truth.t0_epoch = epoch
+    node.recorder.t0_epoch = epoch
     while not node.finished and not should_stop():
         t = ticker.wait()
         while (msg := bus.recv(0.0)) is not None:

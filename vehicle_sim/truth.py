@@ -1,15 +1,16 @@
-"""Ground truth: what really happened, recorded for the summary and the plots.
+"""Ground truth: what really happened, for the summary and the plots.
 
-Rows are kept every ``record_dt`` (10 ms by default); the minimum gap and the
-collision flag are tracked at every integration step, so a brief contact between
-two recorded rows is not missed. Saved as one ``.npz``: the ego columns below,
-``target_*`` arrays (one row per target), and a JSON ``meta`` string.
+The simulator appends the ego state at every integration step (cheap: one tuple);
+:meth:`TruthRecorder.finish` then works out, vectorised over all steps, the gap to
+the nearest vehicle in the ego car's path, the collision flag and the minimum gap
+(at full resolution, so a brief contact is not missed), and keeps rows every
+``record_every`` steps. Saved as one ``.npz``: the columns below, ``target_*``
+arrays (one row per target) and a JSON ``meta`` string.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,26 +20,36 @@ COLUMNS = ("t_s", "ego_x_m", "ego_speed_mps", "ego_accel_mps2", "gap_m", "lead_s
 
 
 class TruthRecorder:
-    def __init__(self):
-        self.rows: list[tuple[float, ...]] = []
-        self.min_gap_m = math.inf
-        self.collision = False
+    def __init__(self, dt_s: float, record_every: int):
+        self.dt_s, self.record_every = dt_s, record_every
+        self.steps: list[tuple[float, float, float, float, float, float]] = []
         self.t0_epoch = 0.0
 
-    def step(self, t_s, gap_m, keep, s, lead_v, throttle_v, brake_bar) -> None:
-        if gap_m < self.min_gap_m:
-            self.min_gap_m = gap_m
-            if gap_m <= 0.0:
-                self.collision = True
-        if keep:
-            self.rows.append((t_s, s.x_m, s.v_mps, s.a_mps2, gap_m, lead_v, throttle_v, brake_bar, s.brake_bar))
+    def step(self, x_m, v_mps, a_mps2, throttle_v, brake_cmd_bar, brake_bar) -> None:
+        self.steps.append((x_m, v_mps, a_mps2, throttle_v, brake_cmd_bar, brake_bar))
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        data = np.asarray(self.rows, dtype=float).reshape(-1, len(COLUMNS))
-        return {c: data[:, i] for i, c in enumerate(COLUMNS)}
-
-    def meta(self) -> dict:
-        return {"min_gap_m": self.min_gap_m, "collision": self.collision, "t0_epoch": self.t0_epoch}
+    def finish(self, target_x_m: np.ndarray, target_v_mps: np.ndarray, target_y_m: np.ndarray,
+               behind_m: np.ndarray, overlap_m: float) -> tuple[dict[str, np.ndarray], dict]:
+        """Arrays and meta of everything recorded; targets are (n_targets, >= n_steps) arrays."""
+        ego = np.asarray(self.steps, dtype=float).reshape(-1, 6)
+        n = ego.shape[0]
+        gaps = target_x_m[:, :n] - ego[:, 0]
+        in_path = (gaps > behind_m[:, None]) & (np.abs(target_y_m[:, :n]) < overlap_m)
+        gaps = np.where(in_path, gaps, np.inf)
+        if gaps.shape[0]:
+            nearest = np.argmin(gaps, axis=0)
+            gap = gaps[nearest, np.arange(n)]
+            lead_v = np.where(np.isfinite(gap), target_v_mps[nearest, np.arange(n)], np.nan)
+        else:
+            gap, lead_v = np.full(n, np.inf), np.full(n, np.nan)
+        min_gap = float(gap.min()) if n else float("inf")
+        keep = slice(0, n, self.record_every)
+        t = np.arange(n)[keep] * self.dt_s
+        arrays = dict(zip(COLUMNS, (t, ego[keep, 0], ego[keep, 1], ego[keep, 2], gap[keep], lead_v[keep],
+                                    ego[keep, 3], ego[keep, 4], ego[keep, 5])))
+        arrays.update(target_x_m=target_x_m[:, :n][:, keep], target_speed_mps=target_v_mps[:, :n][:, keep],
+                      target_y_m=target_y_m[:, :n][:, keep])
+        return arrays, {"min_gap_m": min_gap, "collision": bool(min_gap <= 0.0), "t0_epoch": self.t0_epoch}
 
 
 def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:

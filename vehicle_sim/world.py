@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from vehicle_sim.scenario import Scenario
 
 LANE_WIDTH_M = 3.5
-CAR_WIDTH_M = 1.8
+CAR_WIDTH_M = 1.8  # two cars of this width overlap laterally when their centres are closer than it
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,3 @@ def target_trajectories(sc: Scenario, dt_s: float, n_steps: int) -> Trajectories
             lane = tg.lane + (tg.lane_change_to - tg.lane) * (0.5 - 0.5 * np.cos(np.pi * u))
         y[i] = lane * LANE_WIDTH_M
     return Trajectories(x, v, y)
-
-
-def in_path(y_m: float) -> bool:
-    """Lateral overlap with the ego car: a vehicle it could hit."""
-    return abs(y_m) < CAR_WIDTH_M
