@@ -155,9 +155,11 @@ def test_ctrl_c_stops_every_child(tmp_path):
     import os
     import signal
     import time
+    # As from a terminal: SIGINT at its default, even when this test itself was started from a
+    # background job (which ignores SIGINT, and children inherit that).
     proc = subprocess.Popen([sys.executable, "-m", "calibration", "run", "--scenario", "cruise-30kph",
                              "--out", str(tmp_path / "o")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 30.0
     while len(_session_members(proc.pid)) < 4 and time.monotonic() < deadline:  # acc-hil, bus, ECU, simulator
         time.sleep(0.2)
@@ -169,3 +171,4 @@ def test_ctrl_c_stops_every_child(tmp_path):
     time.sleep(0.5)
     assert _session_members(proc.pid) == []
     assert "Traceback" not in proc.stderr.read().decode()
+    assert not (tmp_path / "o").exists()  # an interrupted run leaves no half-written results

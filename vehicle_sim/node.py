@@ -26,7 +26,7 @@ from vehicle_sim.world import CAR_WIDTH_M, target_trajectories
 
 RADAR_FRAMES = tuple(f"RADAR_OBJ_{k + 1}" for k in range(RADAR_SLOTS))
 CAMERA_FRAMES = tuple(f"CAMERA_OBJ_{k + 1}" for k in range(CAMERA_SLOTS))
-# Sending node of each frame (as in the DBC) and its offset on the step grid, in ms.
+# Each frame's offset within its cycle, in ms, so the frames of one cycle do not all leave at once.
 SCHEDULE = {"VEHICLE_STATE": 0, "WHEEL_SPEEDS": 1, "DRIVER_INPUTS": 2,
             **{n: 3 + k for k, n in enumerate(RADAR_FRAMES)}, **{n: 7 + k for k, n in enumerate(CAMERA_FRAMES)}}
 
@@ -72,11 +72,15 @@ class SimNode:
         return self.n > self.n_steps
 
     def receive(self, msg: can.Message) -> None:
-        """Take an actuator frame from the ECU (anything else on the bus is ignored)."""
+        """Take an actuator frame from the ECU (anything else on the bus is ignored).
+
+        As at the ECU, a frame failing its CRC or repeating its counter (a frozen
+        sender) is not taken, so a broken ECU ends in the actuators' safe fallback.
+        """
         if msg.arbitration_id not in self._actuator_ids:
             return
         dec = self.rx.decode(msg)
-        if dec is None or dec.status is E2EStatus.CRC_ERROR:
+        if dec is None or dec.status not in (E2EStatus.OK, E2EStatus.COUNTER_SKIPPED):
             return
         s = dec.signals
         self._actuator_rx_n[dec.name] = self.n
