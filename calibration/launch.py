@@ -100,8 +100,8 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
             bus_proc, spec = start_embedded_bus(out_dir / "bus.log")
         bus = open_bus(spec)
         logger = can.Logger(str(trace_path))
-        ready = _Watch(network.frame_id("ACC_STATUS"))
-        notifier = can.Notifier(bus, [logger, ready], timeout=0.1)
+        watch = _Watch(network.frame_id("ACC_STATUS"))
+        notifier = can.Notifier(bus, [logger, watch], timeout=0.1)
         common = [*spec.args(), *(["--dbc", dbc_path] if dbc_path else [])]
         ecu_args = [*common, "--tick-ms", str(tick_ms), "--stats-out", str(out_dir / "ecu_stats.json")]
         ecu_args += ["--params", params_path] if params_path else []
@@ -109,7 +109,7 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
         ecu_log, sim_log = out_dir / "ecu.log", out_dir / "sim.log"
         ecu = _start("acc_ecu", ecu_args, ecu_log)
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while not ready.seen.wait(0.05):
+        while not watch.seen.wait(0.05):
             if ecu.poll() is not None:
                 raise _child_error(ecu_log, ecu, "ECU")
             if time.monotonic() > deadline:
@@ -124,8 +124,8 @@ def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, 
             raise UserError(f"the simulator did not finish within {duration_s + 30.0:.0f} s") from None
         if sim.returncode != 0:
             raise _child_error(sim_log, sim, "simulator")
-        if ready.error is not None:
-            raise UserError(f"lost the bus ({spec.describe()}) during the run: {ready.error}")
+        if watch.error is not None:
+            raise UserError(f"lost the bus ({spec.describe()}) during the run: {watch.error}")
         time.sleep(0.05)  # let the last frames reach the logger
         _stop(ecu)
         if ecu.returncode not in (0, -signal.SIGINT):
