@@ -18,7 +18,7 @@ from acc_ecu.perception.target import Target, select_target
 from acc_ecu.signals import EcuInputs, EcuOutputs, FaultReason, Mode
 from acc_ecu.upper import FollowState
 
-TIME_GAP_MIN_S, TIME_GAP_MAX_S, TIME_GAP_STEP_S = 0.8, 3.0, 0.05  # the DBC's TimeGapSetting range and scale
+TIME_GAP_STEP_S = 0.05  # the DBC's TimeGapSetting resolution
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,23 +26,29 @@ class StackState:
     engagement: Engagement = Engagement()
     mode: Mode = Mode.OFF
     following: bool = False
+    tracking: bool = False  # a target was selected last tick (the upper controller's state belongs to it)
     take_over: bool = False
     upper: Any = None
     lower: Any = None
+    a_des_mps2: float = 0.0
 
 
 class AccStack:
     def __init__(self, params: EcuParams, tick_s: float):
         self.params, self.tick_s = params, tick_s
         self.lower: LowerController = SimpleMap(params.lower, tick_s)
-        # Designed up front for every time-gap setting the HMI can send, so no tick pays for a design.
-        n = int(round((TIME_GAP_MAX_S - TIME_GAP_MIN_S) / TIME_GAP_STEP_S)) + 1
-        self._controllers = [upper.build(params, tick_s, TIME_GAP_MIN_S + i * TIME_GAP_STEP_S) for i in range(n)]
+        # The design model depends on tau_h: one controller per time-gap setting, the default one
+        # designed here; a new setting is designed on first use (once per setting the driver picks).
+        self._controllers: dict[int, upper.UpperController] = {}
+        self.controller(params.spacing.default_time_gap_s)
 
     def controller(self, time_gap_s: float) -> upper.UpperController:
-        """The upper controller designed for the nearest time-gap setting (the model depends on tau_h)."""
-        k = round((time_gap_s - TIME_GAP_MIN_S) / TIME_GAP_STEP_S)
-        return self._controllers[min(max(k, 0), len(self._controllers) - 1)]
+        """The upper controller designed for this time-gap setting."""
+        key = round(time_gap_s / TIME_GAP_STEP_S)
+        ctrl = self._controllers.get(key)
+        if ctrl is None:
+            ctrl = self._controllers[key] = upper.build(self.params, self.tick_s, key * TIME_GAP_STEP_S)
+        return ctrl
 
     def initial_state(self) -> StackState:
         return StackState(lower=self.lower.initial_state())
@@ -73,8 +79,8 @@ class AccStack:
         if target is not None:
             ctrl = self.controller(time_gap)
             x = FollowState(desired_gap - target.gap_m, target.rel_speed_mps, inp.accel_mps2,
-                            inp.speed_mps, target.gap_m)
-            ustate = s.upper if s.following else ctrl.initial_state()
+                            inp.speed_mps, target.gap_m, s.a_des_mps2)
+            ustate = s.upper if s.tracking else ctrl.initial_state()
             a_follow, ustate = ctrl.step(x, ustate)
             margin = p.cruise.mode_hysteresis_mps2 if s.following else -p.cruise.mode_hysteresis_mps2
             if a_follow < a_cruise + margin:
@@ -82,13 +88,15 @@ class AccStack:
         a_des = min(p.limits.a_max_mps2, max(p.limits.a_min_mps2, a_des))
         mode = Mode.FOLLOW if following else Mode.CRUISE
 
+        tracking = target is not None
         if following and self._stays_stopped(inp, target, a_des, s.mode):
             return out(Mode.STANDSTILL, self.lower.hold(), a_des), StackState(
-                eng, Mode.STANDSTILL, following, False, ustate, reset_lower)
+                eng, Mode.STANDSTILL, following, tracking, False, ustate, reset_lower, 0.0)
         if d.accel_pedal_pct > p.modes.accel_pedal_override_pct:
-            return out(mode, self.lower.idle(), a_des), StackState(eng, mode, following, False, ustate, reset_lower)
+            return out(mode, self.lower.idle(), a_des), StackState(
+                eng, mode, following, tracking, False, ustate, reset_lower, 0.0)
         act, lstate = self.lower.step(a_des, inp.speed_mps, inp.accel_mps2, s.lower)
-        return out(mode, act, a_des), StackState(eng, mode, following, False, ustate, lstate)
+        return out(mode, act, a_des), StackState(eng, mode, following, tracking, False, ustate, lstate, a_des)
 
     def _stays_stopped(self, inp: EcuInputs, target: Target, a_des: float, mode: Mode) -> bool:
         """Stop behind the lead, then hold until it drives off and the demand asks to follow.

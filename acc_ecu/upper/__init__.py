@@ -7,10 +7,12 @@ controller is one module here plus one line in :data:`REGISTRY`.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
-from acc_ecu.params import EcuParams
+if TYPE_CHECKING:
+    from acc_ecu.params import EcuParams
 
 
 @dataclass(frozen=True, slots=True)
@@ -22,9 +24,18 @@ class FollowState:
     a_f_mps2: float   # own acceleration (eq. 12)
     speed_mps: float
     gap_m: float
+    u_prev_mps2: float = 0.0  # the desired acceleration the stack applied last tick (after arbitration, limits)
 
 
 class UpperController(Protocol):
+    """Built once (may take up to about a second: designs, tables); ``step`` runs inside the tick.
+
+    ``step`` is called every tick while a target is tracked, whether or not the
+    stack ends up following it (cruise may win the arbitration), so estimators
+    keep running; the state restarts from ``initial_state()`` when a new target
+    is acquired.
+    """
+
     name: str
 
     def initial_state(self) -> Any: ...
@@ -32,16 +43,18 @@ class UpperController(Protocol):
     def step(self, x: FollowState, state: Any) -> tuple[float, Any]: ...
 
 
-def _lqr(params: EcuParams, tick_s: float, time_gap_s: float) -> UpperController:
-    from acc_ecu.upper.lqr import LqrController
-    return LqrController(params, tick_s, time_gap_s)
+def _lazy(module: str, cls: str) -> Callable[["EcuParams", float, float], UpperController]:
+    """Import a controller's module only when it is chosen (osqp, filterpy... load only if needed)."""
+    def make(params: "EcuParams", tick_s: float, time_gap_s: float) -> UpperController:
+        return getattr(importlib.import_module(module), cls)(params, tick_s, time_gap_s)
+    return make
 
 
-REGISTRY: dict[str, Callable[[EcuParams, float, float], UpperController]] = {
-    "lqr": _lqr,
+REGISTRY: dict[str, Callable[["EcuParams", float, float], UpperController]] = {
+    "lqr": _lazy("acc_ecu.upper.lqr", "LqrController"),
 }
 
 
-def build(params: EcuParams, tick_s: float, time_gap_s: float) -> UpperController:
+def build(params: "EcuParams", tick_s: float, time_gap_s: float) -> UpperController:
     """The controller named in ``params.controller``, designed for this tick and time gap."""
     return REGISTRY[params.controller](params, tick_s, time_gap_s)
