@@ -43,6 +43,48 @@ class LqrParams:
 
 
 @dataclass(frozen=True)
+class PidParams:
+    """PID on distance error and relative speed [report: PID Controller]."""
+
+    # (pid: fields go here)
+
+
+@dataclass(frozen=True)
+class LqgParams:
+    """LQR on Kalman-filtered states [report: Kalman Filter, eqs. 25-30]."""
+
+    # (lqg: fields go here)
+
+
+@dataclass(frozen=True)
+class AlqgParams:
+    """Time-varying LQG: phase-plane regions, weight boxes, coordinate descent [eqs. 31-34]."""
+
+    # (alqg: fields go here)
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """Constrained linear MPC solved with osqp [report: Model Predictive Control]."""
+
+    # (mpc: fields go here)
+
+
+@dataclass(frozen=True)
+class QlearnParams:
+    """Data-based Q-function controller [report eqs. 35-65]."""
+
+    # (qlearn: fields go here)
+
+
+@dataclass(frozen=True)
+class RobustParams:
+    """2-DOF pole-placement controller [report eqs. 16-19]."""
+
+    # (robust: fields go here)
+
+
+@dataclass(frozen=True)
 class CruiseParams:
     """Speed control when no target is followed: a_des = k * (v_set - v)."""
 
@@ -119,6 +161,12 @@ class EcuParams:
     spacing: SpacingParams = field(default_factory=SpacingParams)
     plant: PlantParams = field(default_factory=PlantParams)
     lqr: LqrParams = field(default_factory=LqrParams)
+    pid: PidParams = field(default_factory=PidParams)
+    lqg: LqgParams = field(default_factory=LqgParams)
+    alqg: AlqgParams = field(default_factory=AlqgParams)
+    mpc: MpcParams = field(default_factory=MpcParams)
+    qlearn: QlearnParams = field(default_factory=QlearnParams)
+    robust: RobustParams = field(default_factory=RobustParams)
     cruise: CruiseParams = field(default_factory=CruiseParams)
     modes: ModeParams = field(default_factory=ModeParams)
     limits: LimitParams = field(default_factory=LimitParams)

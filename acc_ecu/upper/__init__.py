@@ -51,7 +51,13 @@ def _lazy(module: str, cls: str) -> Callable[["EcuParams", float, float], UpperC
 
 
 REGISTRY: dict[str, Callable[["EcuParams", float, float], UpperController]] = {
+    "pid": _lazy("acc_ecu.upper.pid", "PidController"),
     "lqr": _lazy("acc_ecu.upper.lqr", "LqrController"),
+    "lqg": _lazy("acc_ecu.upper.lqg", "LqgController"),
+    "alqg": _lazy("acc_ecu.upper.alqg", "AlqgController"),
+    "mpc": _lazy("acc_ecu.upper.mpc", "MpcController"),
+    "qlearn": _lazy("acc_ecu.upper.qlearn", "QlearnController"),
+    "robust": _lazy("acc_ecu.upper.robust", "RobustController"),
 }
 
 
