@@ -2,8 +2,8 @@
 
 - SIL speed: simulated seconds per wall second for a 60 s scenario (the report's
   sinusoidal lead, with noise), every frame through the full codec.
-- ECU step: the stack's pure step alone, and the whole ECU tick (decode,
-  supervise, step, encode), p50/p99 over that run.
+- ECU step, per upper controller: the controller's step, the stack's pure step,
+  and the whole ECU tick (decode, supervise, step, encode), p50/p99 over a run.
 - Real-time jitter: a real three-process run over the embedded bus (40 s); the
   ECU's tick period jitter, lateness and compute time as it reports them.
 """
@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import sys
 import tempfile
@@ -21,6 +22,7 @@ import numpy as np
 
 from acc_ecu.node import EcuNode
 from acc_ecu.params import EcuParams
+from acc_ecu.upper import REGISTRY
 from calibration.run import RunRequest, execute
 from calibration.sil import lockstep, run_sil
 from dbc import Network
@@ -43,23 +45,31 @@ def sil_speed(network: Network, duration_s: float, repeats: int) -> dict:
             "realtime_factor_median": duration_s / float(np.median(walls))}
 
 
-def ecu_step(network: Network, duration_s: float) -> dict:
-    """One SIL run with the stack's step timed on its own (the lockstep times the whole tick)."""
-    ecu = EcuNode(network, EcuParams(), 0.01)
-    sim = SimNode(network, _scenario(duration_s), VehicleParams())
-    step_s: list[float] = []
-    untimed = ecu.stack.step
-
-    def timed_step(inputs, state):
+def _timed(fn, sink: list[float]):
+    """Benchmark instrumentation: ``fn`` that appends its own duration to ``sink``."""
+    def timed(*args):
         c0 = time.perf_counter()
-        result = untimed(inputs, state)
-        step_s.append(time.perf_counter() - c0)
+        result = fn(*args)
+        sink.append(time.perf_counter() - c0)
         return result
+    return timed
 
-    ecu.stack.step = timed_step  # benchmark instrumentation only
+
+def ecu_step(network: Network, duration_s: float, controller: str) -> dict:
+    """One SIL run with the upper controller's step and the stack's step timed on their own
+    (the lockstep itself times the whole ECU tick: decode, supervise, step, encode)."""
+    params = dataclasses.replace(EcuParams(), controller=controller)
+    ecu = EcuNode(network, params, 0.01)
+    sim = SimNode(network, _scenario(duration_s), VehicleParams())
+    upper_s: list[float] = []
+    stack_s: list[float] = []
+    ctrl = ecu.stack.controller(params.spacing.default_time_gap_s)
+    ctrl.step = _timed(ctrl.step, upper_s)
+    ecu.stack.step = _timed(ecu.stack.step, stack_s)
     _, tick_s = lockstep(ecu, sim, 0.01, 0.0)
-    us = lambda xs, q: float(np.percentile(np.asarray(xs) * 1e6, q))
-    return {"ticks": len(tick_s), "stack_step_p50_us": us(step_s, 50), "stack_step_p99_us": us(step_s, 99),
+    us = lambda xs, q: float(np.percentile(np.asarray(xs) * 1e6, q)) if xs else float("nan")
+    return {"upper_step_p50_us": us(upper_s, 50), "upper_step_p99_us": us(upper_s, 99),
+            "stack_step_p50_us": us(stack_s, 50), "stack_step_p99_us": us(stack_s, 99),
             "node_tick_p50_us": us(tick_s, 50), "node_tick_p99_us": us(tick_s, 99)}
 
 
@@ -71,12 +81,21 @@ def realtime_jitter() -> dict:
     return {"scenario": SCENARIO, **{k: s["tick"][k] for k in keys}}
 
 
+def _available(name: str) -> bool:
+    try:
+        importlib.import_module(f"acc_ecu.upper.{name}")
+        return True
+    except ModuleNotFoundError:
+        return False
+
+
 def main(argv: list[str]) -> None:
     quick = "--quick" in argv
     network = Network.load()
+    controllers = [name for name in REGISTRY if _available(name)]
     results = {
         "sil": sil_speed(network, 20.0 if quick else 60.0, 1 if quick else 3),
-        "ecu_step": ecu_step(network, 20.0 if quick else 60.0),
+        **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in controllers},
         "realtime": realtime_jitter(),
     }
     for name, r in results.items():

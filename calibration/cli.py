@@ -8,7 +8,8 @@ from pathlib import Path
 import click
 
 from acc_ecu.params import load_params
-from calibration.run import TRACE_FORMATS, RunRequest, execute
+from calibration.compare import DEFAULT_CONTROLLERS, DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
+from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
 from dbc.bus import resolve, serve
 from hilbase import params as hparams
@@ -52,6 +53,29 @@ def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, c
     except KeyboardInterrupt:
         raise SystemExit(130) from None
     click.echo(json.dumps(summary, indent=2) if as_json else human(summary) + f"\n  results in {summary['out_dir']}")
+
+
+@main.command()
+@click.option("--controllers", default=",".join(DEFAULT_CONTROLLERS), show_default=True,
+              help="Comma-separated upper controllers.")
+@click.option("--scenario", "scenario_names", multiple=True, default=DEFAULT_SCENARIOS, show_default=True,
+              help="Scenario name or TOML path; repeat for several.")
+@click.option("--noise", type=click.Choice(NOISE_CHOICES), default="both", show_default=True,
+              help="Run each scenario with sensor noise on, off, or both (same seed).")
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
+              help="ECU calibration TOML shared by all controllers.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder (default runs/<timestamp>-compare/).")
+@click.option("--json", "as_json", is_flag=True, help="Print the table as JSON instead of markdown.")
+@user_errors
+def compare(controllers, scenario_names, noise, params_path, out_dir, as_json):
+    """Run controllers side by side in SIL: a table and overlay plots like the report's Fig. 27/28."""
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    rows, traces = run_compare(names, list(scenario_names), noise, load_params(params_path, None))
+    out = out_dir or default_out_dir("compare")
+    files = write(out, rows, traces)
+    click.echo(json.dumps(rows, indent=2) if as_json else markdown(rows) + f"\nresults in {out}: "
+               + ", ".join(f.name for f in files))
 
 
 @main.command()

@@ -88,6 +88,16 @@ def mode_switches(status: Series) -> int:
     return int(np.count_nonzero(m[1:] != m[:-1]))
 
 
+def following_errors(truth: dict[str, np.ndarray], status: Series) -> tuple[np.ndarray, np.ndarray]:
+    """Distance error (true gap minus the ECU's desired gap) and relative speed on the truth's time axis,
+    NaN wherever the ECU was not following a target."""
+    t, gap = truth["t_s"], truth["gap_m"]
+    following = (status.at(t, "Mode", before=-1) == Mode.FOLLOW) & np.isfinite(gap)
+    d_err = np.where(following, gap - status.at(t, "DesiredGap"), np.nan)
+    v_rel = np.where(following, truth["lead_speed_mps"] - truth["ego_speed_mps"], np.nan)
+    return d_err, v_rel
+
+
 def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta: dict,
               frames: list[can.Message], network: Network, tick: dict) -> dict:
     t = truth["t_s"]
@@ -99,14 +109,14 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
     closing = v - lead_v
     with np.errstate(invalid="ignore", divide="ignore"):
         ttc = np.where(np.isfinite(gap) & (closing > 0.01), gap / closing, np.inf)
-    mode_t = status.at(t, "Mode", before=-1)
-    following = (mode_t == Mode.FOLLOW) & np.isfinite(gap)
+    d_err, v_rel = following_errors(truth, status)
+    following = np.isfinite(d_err)
     if following.any():
-        d_err = gap[following] - status.at(t, "DesiredGap")[following]
-        rms_d = float(np.sqrt(np.mean(d_err ** 2)))
-        rms_v = float(np.sqrt(np.mean((lead_v[following] - v[following]) ** 2)))
+        rms_d = float(np.sqrt(np.mean(d_err[following] ** 2)))
+        max_d = float(np.max(np.abs(d_err[following])))
+        rms_v = float(np.sqrt(np.mean(v_rel[following] ** 2)))
     else:
-        rms_d = rms_v = None
+        rms_d = max_d = rms_v = None
     jerk = np.abs(np.diff(a) / np.diff(t)) if t.size > 1 else np.zeros(1)
 
     # Throttle and brake frames of one ECU tick leave a fraction of a millisecond apart: pair each
@@ -124,6 +134,7 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
         "min_gap_m": _finite_or_none(meta["min_gap_m"]),
         "min_ttc_s": _finite_or_none(float(ttc.min()) if ttc.size else math.inf),
         "rms_distance_error_m": rms_d,
+        "max_abs_distance_error_m": max_d,
         "rms_rel_speed_mps": rms_v,
         "following_s": float(np.count_nonzero(following) * (t[1] - t[0])) if t.size > 1 else 0.0,
         "max_accel_mps2": float(a.max()),

@@ -1,8 +1,9 @@
 """Fixed-period scheduling against absolute deadlines, with the timing statistics an ECU reports.
 
-Deadlines are ``t0 + k * period`` so error never accumulates (no drift). A tick
-whose work is still running at the next deadline is an overrun; if it ran past
-more than one deadline, the missed slots are skipped rather than run back to back.
+Deadlines are ``t0 + k * period`` so error never accumulates (no drift). An
+overrun is a tick whose work is still running at the next deadline, or a wake-up
+more than a whole period late; missed slots are skipped rather than run back to
+back.
 """
 
 from __future__ import annotations
@@ -62,17 +63,18 @@ class Ticker:
             self.stats.compute_s.append(self._clock() - self._start)
         deadline = self.t0 + self._k * self.period_s
         now = self._clock()
+        overrun = now >= deadline and self._start is not None  # the last tick's work ran into this deadline
         if now < deadline:
             self._sleep(deadline - now)
             now = self._clock()
-        elif self._start is not None:
-            self.stats.overruns += 1  # the last tick's work ran into this deadline
         late = now - deadline
-        if late > self.period_s:
+        if late > self.period_s:  # whole slots missed (long work, or woken far too late)
+            overrun = True
             skipped = int(late // self.period_s)
             self._k += skipped
             deadline += skipped * self.period_s
             late = now - deadline
+        self.stats.overruns += overrun
         self.stats.starts_s.append(now - self.t0)
         self.stats.lateness_s.append(late)
         self._start = now

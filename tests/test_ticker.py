@@ -57,3 +57,15 @@ def test_a_tick_that_runs_into_the_next_deadline_is_an_overrun_without_skipping(
     assert tk.stats.overruns == 1
     assert times == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04])  # late once, nothing skipped
     assert max(tk.stats.lateness_s) == pytest.approx(0.0052)  # 0.2 ms late start + 15 ms work - 10 ms
+
+
+def test_a_wake_up_a_whole_period_late_is_an_overrun():
+    c = SimClock()
+    naps = iter([0.0, 0.025])  # the second sleep is descheduled for 25 ms extra
+
+    def sleep(s):
+        c.now += s + next(naps, 0.0)
+    tk = Ticker(0.01, c.clock, sleep)
+    times = [tk.wait() for _ in range(4)]
+    assert tk.stats.overruns == 1
+    assert times == pytest.approx([0.0, 0.01, 0.04, 0.05])
