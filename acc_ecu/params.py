@@ -44,44 +44,153 @@ class LqrParams:
 
 @dataclass(frozen=True)
 class PidParams:
-    """PID on distance error and relative speed [report: PID Controller]."""
+    """PID on distance error and relative speed [report: PID Controller]; the report gives no gains.
 
-    # (pid: fields go here)
+    Ours are placed on the eq. 13 model (K_L 1, T_L 0.45 s, tau_h 1.5 s): closed-loop poles
+    -0.95 +/- 0.93j, -0.27 and a slow integral pole -0.05, all damped 0.7 or more, and kp, kv
+    close to the LQR's distance and relative-speed gains (0.35, 0.83) without its a_f feedback.
+    """
+
+    kp_per_s2: float = param(0.25, 0.0, 5.0, "1/s^2", "desired acceleration per metre of distance error")
+    kv_per_s: float = param(0.7, 0.0, 10.0, "1/s", "desired acceleration per m/s of relative speed (the gap's rate)")
+    ki_per_s3: float = param(0.01, 0.0, 1.0, "1/s^3",
+                             "integral gain on distance error; small, it only trims lower-loop offsets")
+    integral_max_mps2: float = param(0.5, 0.0, 2.5, "m/s^2",
+                                     "bound on the integral term: about the offset a 5 % grade leaves")
+    integral_band_m: float = param(1.0, 0.0, 20.0, "m",
+                                   "integrate only inside this distance error: a closing manoeuvre is P and D work")
 
 
 @dataclass(frozen=True)
 class LqgParams:
-    """LQR on Kalman-filtered states [report: Kalman Filter, eqs. 25-30]."""
+    """LQR on Kalman-filtered states [report: Kalman Filter, eqs. 25-30].
 
-    # (lqg: fields go here)
+    Measurement noise R (eq. 27) is per ECU sample; process noise Q_K (eq. 26) is
+    the unmodelled rate of each state, taken as constant over a tick: Q_K = diag((sigma * tick)^2).
+    """
+
+    meas_d_err_m: float = param(0.1, 1e-3, 10.0, "m",
+                                "d_err measurement sigma: the radar range's 0.1 m (speed noise times tau_h adds 0.03)")
+    meas_v_rel_mps: float = param(0.05, 1e-3, 5.0, "m/s", "v_rel measurement sigma: the radar range rate's")
+    meas_a_f_mps2: float = param(0.05, 1e-3, 5.0, "m/s^2", "a_f measurement sigma: the acceleration sensor's")
+    proc_d_err_mps: float = param(0.05, 1e-4, 10.0, "m/s",
+                                  "unmodelled d_err rate (the model's d_err rate is exact kinematics, so small)")
+    proc_v_rel_mps2: float = param(1.0, 1e-4, 10.0, "m/s^2",
+                                   "unmodelled v_rel rate: the lead's acceleration (eq. 13's w, unknown to the ECU)")
+    proc_a_f_mps3: float = param(2.0, 1e-4, 50.0, "m/s^3",
+                                 "unmodelled a_f rate: the car and lower controller are not exactly K_L/(T_L s+1)")
 
 
 @dataclass(frozen=True)
 class AlqgParams:
-    """Time-varying LQG: phase-plane regions, weight boxes, coordinate descent [eqs. 31-34]."""
+    """Time-varying LQG: phase-plane regions, weight boxes, coordinate descent [eqs. 31-34].
 
-    # (alqg: fields go here)
+    Every weight box is [lo, hi] times the lqr weight (the nominal design), at one of four
+    levels chosen per region by the report's rules (table in acc_ecu/upper/alqg.py). The
+    gain depends only on the ratios Q/R, so the other levels' boxes are kept clear of the
+    nominal one (lower_hi < nominal_lo, higher_lo > nominal_hi): a rule's ratio then stays
+    on its side of nominal whatever R the descent picks, which could otherwise undo it.
+    """
+
+    d_err_band_m: float = param(2.0, 0.2, 20.0, "m",
+                                "|d_err| within this: the gap is about right (rows #7-#9); beyond: too close "
+                                "(#4-#6) or too far (#1-#3); 6 % of d_des at 20 m/s")
+    v_rel_band_mps: float = param(1.0, 0.1, 10.0, "m/s",
+                                  "|v_rel| within this: no relative speed (#2, #5, #8); beyond: lead faster "
+                                  "(#1, #7, #4) or closing (#3, #9, #6)")
+    dead_zone_m: float = param(0.3, 0.0, 5.0, "m",
+                               "delta: |d_err| below this inside #8 is the dead zone (about 3 sigma of "
+                               "the radar range noise)")
+    sum_min_fraction: float = param(0.75, 0.0, 1.0, "-",
+                                    "C of eq. 32 as a fraction of the lqr weights' sum: Q1+Q2+Q3+R >= C "
+                                    "keeps the descent off the boxes' low corners")
+    horizon_s: float = param(6.0, 0.1, 20.0, "s",
+                             "N of eq. 31, in seconds: 'finite yet long enough', three times the slowest "
+                             "nominal closed-loop time constant (2 s), so a transient has settled within it")
+    grid_points: int = param(4, 2, 6, "-",
+                             "log-spaced points per weight in each box: n^4 dlqr designs for each of the 5 "
+                             "distinct boxes at start-up (about 0.2 s per box at 4)")
+    max_sweeps: int = param(3, 1, 20, "-", "coordinate-descent sweeps per tick (eq. 34); stops early when one "
+                                           "changes nothing")
+    switch_time_constant_s: float = param(0.5, 0.01, 5.0, "s",
+                                          "first-order low-pass on the gain, so a region change moves u smoothly: "
+                                          "about T_L, no faster than the car follows anyway")
+    lowest_lo: float = param(0.02, 1e-3, 100.0, "-", "'lowest' level box, lower factor (#6's Q3)")
+    lowest_hi: float = param(0.1, 1e-3, 100.0, "-", "'lowest' level box, upper factor")
+    lower_lo: float = param(0.25, 1e-3, 100.0, "-", "'lower' level box, lower factor (Q1, Q2 in the safe regions)")
+    lower_hi: float = param(0.5, 1e-3, 100.0, "-", "'lower' level box, upper factor")
+    nominal_lo: float = param(0.7, 1e-3, 100.0, "-", "'nominal' level box, lower factor")
+    nominal_hi: float = param(1.4, 1e-3, 100.0, "-", "'nominal' level box, upper factor")
+    higher_lo: float = param(2.5, 1e-3, 100.0, "-", "'higher' level box, lower factor (#8's Q3, the dead zone's R)")
+    higher_hi: float = param(10.0, 1e-3, 100.0, "-", "'higher' level box, upper factor")
 
 
 @dataclass(frozen=True)
 class MpcParams:
-    """Constrained linear MPC solved with osqp [report: Model Predictive Control]."""
+    """Constrained linear MPC solved with osqp [report: Model Predictive Control].
 
-    # (mpc: fields go here)
+    Cost: the lqr weights Q, R on every prediction step plus a weight on jerk; hard
+    limits on a_des (params.limits) and on its rate; a soft minimum gap.
+    """
+
+    step_s: float = param(0.1, 0.02, 0.5, "s", "prediction step: coarser than the tick so the horizon stays small")
+    horizon_steps: int = param(30, 5, 100, "-", "horizon N: 3 s at 0.1 s, about two time gaps ahead")
+    r_jerk: float = param(0.3, 0.0, 1e4, "s^6/m^2",
+                          "weight on the rate of change of a_des: smooths the noise (jerk p95 0.7 against lqr's 1.1 "
+                          "m/s^3 on lead-sinusoidal-noisy) for a larger distance error")
+    jerk_max_mps3: float = param(2.5, 0.2, 20.0, "m/s^3", "hard limit on |d a_des/dt| (ISO 15622 cites 2.5 m/s^3)")
+    min_gap_fraction: float = param(0.5, 0.05, 0.95, "-",
+                                    "planned gap >= this * d_des: 0.75 s at tau_h 1.5 s (ISO 15622's minimum "
+                                    "steady time gap is 0.8 s), 0.5 d0 at standstill")
+    gap_slack_weight_per_m: float = param(100.0, 0.0, 1e4, "1/m",
+                                          "linear cost per step on the minimum-gap violation (soft so the QP stays "
+                                          "feasible); met exactly when it can be only while above the constraint's "
+                                          "multiplier, which grows with the lqr weights (about 1000 for 100x r); "
+                                          "much larger slows osqp's convergence")
+    gap_slack_weight_per_m2: float = param(10.0, 0.0, 1e4, "1/m^2", "quadratic cost per step on the violation")
+    max_iter: int = param(400, 10, 10000, "-", "osqp iterations before falling back to the LQR output")
 
 
 @dataclass(frozen=True)
 class QlearnParams:
-    """Data-based Q-function controller [report eqs. 35-65]."""
+    """Data-based Q-function controller [report eqs. 35-65]; the cost r(x, u) uses the lqr weights."""
 
-    # (qlearn: fields go here)
+    sample_period_s: float = param(0.1, 0.01, 1.0, "s",
+                                   "control and learning period, u held in between (TD samples need one input"
+                                   " per transition); 0.1 s is a multiple of the 50 ms radar cycle and the ticks")
+    window_samples: int = param(150, 11, 5000, "-",
+                                "sliding window N of the least-squares fit (eqs. 48-51): 15 s at 0.1 s, several"
+                                " closed-loop time constants, so the state covers more than one direction")
+    update_every_samples: int = param(10, 1, 10000, "-", "samples between policy updates (1 s at 0.1 s)")
+    ridge_lambda: float = param(1e-6, 0.0, 1.0, "-",
+                                "ridge lambda of eq. 63, relative to a standardised feature's variance (eq. 65):"
+                                " keeps the solve regular; 1e-4 already biases K in SIL windows (condition ~1e5)")
+    instrumental: bool = param(True, doc="fit with phi(x, u) as instruments (LSTD), unbiased by noise in x_next;"
+                                         " false: the report's normal equations (eq. 63), biased by it")
+    steady_lead: bool = param(True, doc="correct each transition to a lead at constant speed, so that the"
+                                        " lead's acceleration, no part of the Q-function, does not bias the fit")
+    max_condition: float = param(1e7, 10.0, 1e16, "-",
+                                 "refuse an update whose feature correlation matrix is worse conditioned (too"
+                                 " little excitation); well-excited windows measure 1e2 to 2e5")
+    max_gain_change: float = param(1.0, 0.01, 10.0, "-",
+                                   "refuse an update changing K by more than this, relative: |K_new - K| / |K|")
+    slowest_time_constant_s: float = param(60.0, 1.0, 1e4, "s",
+                                           "refuse a policy whose closed loop on the ZOH design model is slower"
+                                           " than this (or unstable); the LQR's slowest is about 2 s")
+    probe_amplitude_mps2: float = param(0.2, 0.0, 1.0, "m/s^2",
+                                        "peak of the probing sum of sines added to u: excitation the policy"
+                                        " iteration needs (0: u = -K x, the fit is singular and K stays)")
+    initial_gain_scale: float = param(1.0, 0.1, 2.0, "-",
+                                      "learning starts from this multiple of the LQR gain at sample_period_s")
 
 
 @dataclass(frozen=True)
 class RobustParams:
-    """2-DOF pole-placement controller [report eqs. 16-19]."""
+    """2-DOF pole-placement controller [report eqs. 16-19].
 
-    # (robust: fields go here)
+    No fields: the report's cost (eq. 19) weighs error and input equally, so the design is fixed
+    by the plant (``plant``) and the time gap; it is discretised by Tustin (see upper/robust.py).
+    """
 
 
 @dataclass(frozen=True)

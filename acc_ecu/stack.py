@@ -88,13 +88,15 @@ class AccStack:
         a_des = min(p.limits.a_max_mps2, max(p.limits.a_min_mps2, a_des))
         mode = Mode.FOLLOW if following else Mode.CRUISE
 
+        # While the brake holds the car or the driver's pedal overrides, the demand still counts as
+        # applied: a rate-limited controller must be able to ramp its demand up to drive off again.
         tracking = target is not None
         if following and self._stays_stopped(inp, target, a_des, s.mode):
             return out(Mode.STANDSTILL, self.lower.hold(), a_des), StackState(
-                eng, Mode.STANDSTILL, following, tracking, False, ustate, reset_lower, 0.0)
+                eng, Mode.STANDSTILL, following, tracking, False, ustate, reset_lower, a_des)
         if d.accel_pedal_pct > p.modes.accel_pedal_override_pct:
             return out(mode, self.lower.idle(), a_des), StackState(
-                eng, mode, following, tracking, False, ustate, reset_lower, 0.0)
+                eng, mode, following, tracking, False, ustate, reset_lower, a_des)
         act, lstate = self.lower.step(a_des, inp.speed_mps, inp.accel_mps2, s.lower)
         return out(mode, act, a_des), StackState(eng, mode, following, tracking, False, ustate, lstate, a_des)
 
