@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import sys
 import tempfile
@@ -81,21 +80,12 @@ def realtime_jitter() -> dict:
     return {"scenario": SCENARIO, **{k: s["tick"][k] for k in keys}}
 
 
-def _available(name: str) -> bool:
-    try:
-        importlib.import_module(f"acc_ecu.upper.{name}")
-        return True
-    except ModuleNotFoundError:
-        return False
-
-
 def main(argv: list[str]) -> None:
     quick = "--quick" in argv
     network = Network.load()
-    controllers = [name for name in REGISTRY if _available(name)]
     results = {
         "sil": sil_speed(network, 20.0 if quick else 60.0, 1 if quick else 3),
-        **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in controllers},
+        **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in REGISTRY},
         "realtime": realtime_jitter(),
     }
     for name, r in results.items():

@@ -8,7 +8,8 @@ from pathlib import Path
 import click
 
 from acc_ecu.params import load_params
-from calibration.compare import DEFAULT_CONTROLLERS, DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
+from acc_ecu.upper import REGISTRY
+from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
 from dbc.bus import resolve, serve
@@ -56,8 +57,8 @@ def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, c
 
 
 @main.command()
-@click.option("--controllers", default=",".join(DEFAULT_CONTROLLERS), show_default=True,
-              help="Comma-separated upper controllers.")
+@click.option("--controllers", default=None,
+              help="Comma-separated upper controllers (default: every one, in registry order).")
 @click.option("--scenario", "scenario_names", multiple=True, default=DEFAULT_SCENARIOS, show_default=True,
               help="Scenario name or TOML path; repeat for several.")
 @click.option("--noise", type=click.Choice(NOISE_CHOICES), default="both", show_default=True,
@@ -70,7 +71,7 @@ def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, c
 @user_errors
 def compare(controllers, scenario_names, noise, params_path, out_dir, as_json):
     """Run controllers side by side in SIL: a table and overlay plots like the report's Fig. 27/28."""
-    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    names = [c.strip() for c in controllers.split(",") if c.strip()] if controllers else list(REGISTRY)
     rows, traces = run_compare(names, list(scenario_names), noise, load_params(params_path, None))
     out = out_dir or default_out_dir("compare")
     files = write(out, rows, traces)

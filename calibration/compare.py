@@ -24,7 +24,6 @@ from vehicle_sim import scenario as scenarios
 from vehicle_sim.vehicle import load_vehicle
 
 NOISE_CHOICES = ("on", "off", "both")
-DEFAULT_CONTROLLERS = ("lqr", "alqg", "mpc")
 DEFAULT_SCENARIOS = ("lead-sinusoidal-noisy",)
 COLUMNS = (("rms_distance_error_m", "RMS d_err m", "{:.2f}"), ("max_abs_distance_error_m", "max abs(d_err) m", "{:.2f}"),
            ("rms_rel_speed_mps", "RMS v_rel m/s", "{:.2f}"), ("peak_accel_mps2", "peak abs(a) m/s²", "{:.2f}"),

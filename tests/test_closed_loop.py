@@ -172,3 +172,17 @@ def test_the_simulator_releases_the_actuators_when_the_ecu_falls_silent(network)
     assert sim.ecu_throttle_v == pytest.approx(4.0, abs=0.01)  # within three cycles: still held
     sim.advance(0.49 + 0.045)
     assert sim.ecu_throttle_v == VehicleParams().throttle_v_closed
+
+
+@pytest.mark.parametrize("controller", ["pid", "lqr", "lqg", "alqg", "mpc", "qlearn", "robust"])
+@pytest.mark.parametrize("name", ["lead-brakes-to-stop-40kph", "stop-and-go-30kph", "cut-in-40kph-lead-30kph"])
+def test_every_controller_handles_braking_stop_and_go_and_cut_in(network, controller, name):
+    import dataclasses
+    from acc_ecu.params import EcuParams
+    s, _ = sil_summary(network, name, dataclasses.replace(EcuParams(), controller=controller))
+    # Measured minimum gaps: beyond 4 m for all but robust, the slowest, which comes to 1.5 m of
+    # the lead stopped ahead (d0 = 5 m): the report's reason for rejecting it.
+    assert not s["collision"] and s["min_gap_m"] > 1.0, s
+    assert s["actuator_overlap_ticks"] == 0
+    if name.startswith("stop-and-go"):
+        assert s["final_speed_mps"] > 7.0  # drove off again behind the lead
