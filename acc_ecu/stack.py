@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from acc_ecu import upper
+from acc_ecu.designs import Designs
 from acc_ecu.lower import Actuation, LowerController
 from acc_ecu.lower.simple_map import SimpleMap
 from acc_ecu.modes import Engagement, step_engagement
@@ -17,9 +18,6 @@ from acc_ecu.params import EcuParams
 from acc_ecu.perception.target import Target, select_target
 from acc_ecu.signals import EcuInputs, EcuOutputs, FaultReason, Mode
 from acc_ecu.upper import FollowState
-
-TIME_GAP_STEP_S = 0.05  # the DBC's TimeGapSetting resolution
-
 
 @dataclass(frozen=True, slots=True)
 class StackState:
@@ -34,21 +32,15 @@ class StackState:
 
 
 class AccStack:
-    def __init__(self, params: EcuParams, tick_s: float):
+    """``background_design``: design new time-gap settings off the tick (real time), see designs.py."""
+
+    def __init__(self, params: EcuParams, tick_s: float, background_design: bool = False):
         self.params, self.tick_s = params, tick_s
         self.lower: LowerController = SimpleMap(params.lower, tick_s)
-        # The design model depends on tau_h: one controller per time-gap setting, the default one
-        # designed here; a new setting is designed on first use (once per setting the driver picks).
-        self._controllers: dict[int, upper.UpperController] = {}
-        self.controller(params.spacing.default_time_gap_s)
+        self.designs = Designs(params, tick_s, background_design)
 
     def controller(self, time_gap_s: float) -> upper.UpperController:
-        """The upper controller designed for this time-gap setting."""
-        key = round(time_gap_s / TIME_GAP_STEP_S)
-        ctrl = self._controllers.get(key)
-        if ctrl is None:
-            ctrl = self._controllers[key] = upper.build(self.params, self.tick_s, key * TIME_GAP_STEP_S)
-        return ctrl
+        return self.designs.get(time_gap_s)
 
     def initial_state(self) -> StackState:
         return StackState(lower=self.lower.initial_state())

@@ -190,3 +190,20 @@ def test_target_selection_keeps_cars_in_the_next_lane_out():
     # Radar dropout: the camera alone, only when it is confident.
     assert select_target((), (CameraObject(25.0, 0.0, 1, 90.0, 4),), p).gap_m == 25.0
     assert select_target((), (CameraObject(25.0, 0.0, 1, 20.0, 4),), p) is None
+
+
+def test_a_new_time_gap_is_designed_off_the_tick_in_real_time_and_in_place_in_sil():
+    from acc_ecu.designs import Designs
+    params = EcuParams()
+    sil = Designs(params, TICK)
+    assert sil.get(2.0) is sil.get(2.0) and sil.get(2.0) is not sil.get(1.5)
+    import threading
+    rt = Designs(params, TICK, background=True)
+    default = rt.get(1.5)
+    busy = threading.Event()
+    rt._pool.submit(busy.wait)  # hold the design thread, so the new design is surely not ready yet
+    assert rt.get(2.0) is default  # still designing: the nearest ready setting keeps control
+    busy.set()
+    rt.wait()
+    new = rt.get(2.0)
+    assert new is not default and np.allclose(new.k, lqr_gain(params, TICK, 2.0))
