@@ -62,3 +62,10 @@ speed_mps = [15.0, 15.0, {lead_end}]
 noise = {noise}
 seed = 3
 """
+
+
+def follow_scenario(tmp_path: Path, **kw):
+    """FOLLOW_TOML written to tmp_path and loaded; defaults: 40 s, 40 m gap, lead holds 15 m/s, no noise."""
+    p = tmp_path / "follow.toml"
+    p.write_text(FOLLOW_TOML.format(**{"duration": 40.0, "gap": 40.0, "lead_end": 15.0, "noise": "false", **kw}))
+    return scenarios.load(p)

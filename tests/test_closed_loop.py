@@ -6,20 +6,14 @@ import numpy as np
 import pytest
 
 from acc_ecu.signals import Mode
-from conftest import FOLLOW_TOML, sil_summary
+from conftest import follow_scenario, sil_summary
 from test_scenarios import TABLE3_AND_FIG20
 from vehicle_sim import scenario as scenarios
 
 
-def _scenario(tmp_path, **kw):
-    p = tmp_path / "s.toml"
-    p.write_text(FOLLOW_TOML.format(**{"duration": 40.0, "gap": 40.0, "lead_end": 15.0, "noise": "false", **kw}))
-    return scenarios.load(p)
-
-
 def test_steady_following_settles_to_the_desired_gap(network, tmp_path):
     # Start 12.5 m farther back than desired (d_des = 1.5 * 15 + 5 = 27.5 m); the lead holds 15 m/s.
-    s, data = sil_summary(network, _scenario(tmp_path, gap=40.0))
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=40.0))
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     late = t > 30.0
     d_des = 1.5 * v[late] + 5.0
@@ -30,7 +24,7 @@ def test_steady_following_settles_to_the_desired_gap(network, tmp_path):
 
 def test_following_recovers_after_a_lead_speed_step(network, tmp_path):
     # Lead steps down 15 -> 10 m/s within 2 s; the distance error stays bounded and settles again.
-    s, data = sil_summary(network, _scenario(tmp_path, gap=27.5, lead_end=10.0, noise="true"))
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=27.5, lead_end=10.0, noise="true"))
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     err = gap - (1.5 * v + 5.0)
     assert np.max(np.abs(err)) < 3.0
@@ -144,7 +138,7 @@ def test_accel_pedal_overrides_while_pressed(network, tmp_path):
 
 
 def test_a_20_ms_tick_follows_too(network, tmp_path):
-    s, data = sil_summary(network, _scenario(tmp_path, gap=35.0), tick_s=0.02)
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=35.0), tick_s=0.02)
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     assert s["tick"]["ticks"] == pytest.approx(50 * s["duration_s"], abs=2)
     assert np.max(np.abs(gap[t > 30.0] - (1.5 * v[t > 30.0] + 5.0))) < 0.3

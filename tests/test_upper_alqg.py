@@ -11,9 +11,8 @@ from acc_ecu.params import EcuParams
 from acc_ecu.upper import FollowState
 from acc_ecu.upper.alqg import RULES, AlqgController, Region, classify, descend
 from acc_ecu.upper.lqr import lqr_gain
-from conftest import FOLLOW_TOML, sil_summary
+from conftest import follow_scenario, sil_summary
 from hilbase.errors import UserError
-from vehicle_sim import scenario as scenarios
 
 TICK = 0.01
 G = 9.80665
@@ -135,15 +134,9 @@ def test_calibrations_the_method_cannot_use_are_refused():
         AlqgController(dataclasses.replace(ALQG, lqr=dataclasses.replace(ALQG.lqr, q_a_f=0.0)), TICK, 1.5)
 
 
-def _follow(tmp_path, **kw):
-    p = tmp_path / "s.toml"
-    p.write_text(FOLLOW_TOML.format(**{"duration": 40.0, "gap": 40.0, "lead_end": 15.0, "noise": "false", **kw}))
-    return scenarios.load(p)
-
-
 def test_sil_settles_to_the_desired_gap(network, tmp_path):
     # 12.5 m farther back than d_des = 27.5 m, the lead at a steady 15 m/s: region #2 -> #8 -> dead zone.
-    s, data = sil_summary(network, _follow(tmp_path, gap=40.0), params=ALQG)
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=40.0), params=ALQG)
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     late = t > 30.0
     assert np.max(np.abs(gap[late] - (1.5 * v[late] + 5.0))) < 0.3  # measured 0.015
@@ -154,7 +147,7 @@ def test_sil_settles_to_the_desired_gap(network, tmp_path):
 
 def test_sil_bounded_distance_error_after_a_lead_speed_step(network, tmp_path):
     # Lead 15 -> 10 m/s within 2 s, with sensor noise.
-    s, data = sil_summary(network, _follow(tmp_path, gap=27.5, lead_end=10.0, noise="true"), params=ALQG)
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=27.5, lead_end=10.0, noise="true"), params=ALQG)
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     err = gap - (1.5 * v + 5.0)
     assert np.max(np.abs(err)) < 2.0  # measured 0.87 (lqr 0.68)

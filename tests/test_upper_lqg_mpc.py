@@ -15,17 +15,10 @@ from acc_ecu.upper.lqg import LqgController
 from acc_ecu.upper.lqr import lqr_gain
 from acc_ecu.upper.model import discrete
 from acc_ecu.upper.mpc import NX, MpcController
-from conftest import FOLLOW_TOML, sil_summary
-from vehicle_sim import scenario as scenarios
+from conftest import follow_scenario, sil_summary
 
 TICK = 0.01
 A_MAX = 0.25 * G_MPS2
-
-
-def _follow(tmp_path, **kw):
-    p = tmp_path / "s.toml"
-    p.write_text(FOLLOW_TOML.format(**{"duration": 40.0, "gap": 40.0, "lead_end": 15.0, "noise": "false", **kw}))
-    return scenarios.load(p)
 
 
 def _with(controller: str, **block) -> EcuParams:
@@ -107,12 +100,12 @@ def test_lqg_step_is_pure():
 
 def test_lqg_follows_steadily_and_after_a_lead_speed_step(network, tmp_path):
     # Start 12.5 m farther back than desired; the lead holds 15 m/s.
-    s, data = sil_summary(network, _follow(tmp_path), params=_with("lqg"))
+    s, data = sil_summary(network, follow_scenario(tmp_path), params=_with("lqg"))
     t, err, v = _gap_error(data)
     assert np.max(np.abs(err[t > 30.0])) < 0.1  # measured 0.014 m
     assert np.max(np.abs(v[t > 30.0] - 15.0)) < 0.02  # measured 0.005 m/s
     # The lead steps down 15 -> 10 m/s within 2 s, with sensor noise.
-    s, data = sil_summary(network, _follow(tmp_path, gap=27.5, lead_end=10.0, noise="true"), params=_with("lqg"))
+    s, data = sil_summary(network, follow_scenario(tmp_path, gap=27.5, lead_end=10.0, noise="true"), params=_with("lqg"))
     t, err, _ = _gap_error(data)
     assert np.max(np.abs(err)) < 1.6 and np.max(np.abs(err[t > 30.0])) < 0.2  # measured 0.78, 0.03 m
     assert s["mode_switches"] == 0 and not s["collision"]
@@ -129,7 +122,7 @@ def test_lqg_smooths_the_noise_lqr_passes_on(network):
 # --- mpc -------------------------------------------------------------------------------------------
 
 def test_mpc_follows_steadily(network, tmp_path):
-    s, data = sil_summary(network, _follow(tmp_path), params=_with("mpc"))
+    s, data = sil_summary(network, follow_scenario(tmp_path), params=_with("mpc"))
     t, err, v = _gap_error(data)
     assert np.max(np.abs(err[t > 30.0])) < 0.1  # measured 0.013 m
     assert np.max(np.abs(v[t > 30.0] - 15.0)) < 0.02  # measured 0.005 m/s
@@ -138,7 +131,7 @@ def test_mpc_follows_steadily(network, tmp_path):
 
 def test_mpc_after_a_lead_speed_step_keeps_its_limits_and_depends_only_on_its_inputs(network, tmp_path,
                                                                                       monkeypatch):
-    s, data, calls = _probed(network, monkeypatch, _follow(tmp_path, gap=27.5, lead_end=10.0, noise="true"), "mpc")
+    s, data, calls = _probed(network, monkeypatch, follow_scenario(tmp_path, gap=27.5, lead_end=10.0, noise="true"), "mpc")
     t, err, _ = _gap_error(data)
     assert np.max(np.abs(err)) < 2.0 and np.max(np.abs(err[t > 30.0])) < 0.2  # measured 1.03, 0.025 m
     assert s["mode_switches"] == 0 and not s["collision"]

@@ -14,18 +14,11 @@ from acc_ecu.params import G_MPS2, EcuParams, PlantParams
 from acc_ecu.upper.lqr import LqrController
 from acc_ecu.upper.robust import RobustController, design, model_response, settling_s
 from calibration.summary import ecu_series
-from conftest import FOLLOW_TOML, sil_summary
+from conftest import follow_scenario, sil_summary
 from hilbase.errors import UserError
-from vehicle_sim import scenario as scenarios
 
 TICK = 0.01
 LIMIT = 0.25 * G_MPS2
-
-
-def _scenario(tmp_path, **kw):
-    p = tmp_path / "s.toml"
-    p.write_text(FOLLOW_TOML.format(**{"duration": 40.0, "gap": 40.0, "lead_end": 15.0, "noise": "false", **kw}))
-    return scenarios.load(p)
 
 
 def _run(network, sc, controller):
@@ -41,14 +34,14 @@ def _accel_requests(network, data):
 @pytest.fixture(scope="module")
 def offset_runs(network, tmp_path_factory):
     """Every controller from 12.5 m too far back (d_des = 27.5 m), the lead holding 15 m/s."""
-    sc = _scenario(tmp_path_factory.mktemp("offset"))
+    sc = follow_scenario(tmp_path_factory.mktemp("offset"))
     return {c: _run(network, sc, c) for c in ("pid", "robust", "lqr")}
 
 
 @pytest.fixture(scope="module")
 def lead_step_runs(network, tmp_path_factory):
     """At the desired gap; the lead brakes 15 -> 10 m/s in 2 s (2.5 m/s^2) at t = 3 s, with sensor noise."""
-    sc = _scenario(tmp_path_factory.mktemp("step"), gap=27.5, lead_end=10.0, noise="true")
+    sc = follow_scenario(tmp_path_factory.mktemp("step"), gap=27.5, lead_end=10.0, noise="true")
     return {c: _run(network, sc, c) for c in ("pid", "robust", "lqr")}
 
 
