@@ -32,7 +32,7 @@ def main(interface, channel, bitrate, tick_ms, params_path, controller, dbc_path
     params = load_params(params_path, controller)
     network = Network.load(dbc_path)
     bus = open_bus(resolve(interface, channel, bitrate))
-    node = EcuNode(network, params, tick_ms / 1000.0, background_design=True)
+    node = EcuNode(network, params, tick_ms / 1000.0, design_all_up_front=True)
     try:
         stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True))
     finally:

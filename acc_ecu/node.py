@@ -32,11 +32,11 @@ NODE = "ACC_ECU"
 
 
 class EcuNode:
-    def __init__(self, network: Network, params: EcuParams, tick_s: float, background_design: bool = False):
+    def __init__(self, network: Network, params: EcuParams, tick_s: float, design_all_up_front: bool = False):
         self.network, self.params, self.tick_s = network, params, tick_s
         self.rx = network.receiver()
         self.tx = network.transmitter(NODE)
-        self.stack = AccStack(params, tick_s, background_design)
+        self.stack = AccStack(params, tick_s, design_all_up_front)
         self.state = self.stack.initial_state()
         self.latest: dict[str, tuple[dict, float]] = {}
         self.last_status: dict[str, E2EStatus] = {}

@@ -22,6 +22,16 @@ class SpacingParams:
 
     d0_m: float = param(5.0, 1.0, 20.0, "m", "standstill distance d0")
     default_time_gap_s: float = param(1.5, 0.8, 3.0, "s", "tau_h until the driver's setting arrives")
+    time_gap_min_s: float = param(0.8, 0.5, 3.0, "s", "shortest time gap accepted (ISO 15622: 0.8 s)")
+    time_gap_max_s: float = param(3.0, 0.8, 5.0, "s", "longest time gap accepted")
+    design_time_gap_step_s: float = param(0.5, 0.05, 1.0, "s",
+                                          "controllers are designed for time gaps on this grid (a few distance "
+                                          "settings, as production ACC offers); the desired gap uses the exact one")
+
+    def check(self) -> None:
+        from hilbase.errors import UserError
+        if not self.time_gap_min_s <= self.default_time_gap_s <= self.time_gap_max_s:
+            raise UserError("'spacing.default_time_gap_s' must lie within [time_gap_min_s, time_gap_max_s]")
 
 
 @dataclass(frozen=True)

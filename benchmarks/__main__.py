@@ -62,7 +62,7 @@ def ecu_step(network: Network, duration_s: float, controller: str) -> dict:
     sim = SimNode(network, _scenario(duration_s), VehicleParams())
     upper_s: list[float] = []
     stack_s: list[float] = []
-    ctrl = ecu.stack.controller(params.spacing.default_time_gap_s)
+    _, ctrl = ecu.stack.designs.get(params.spacing.default_time_gap_s)
     ctrl.step = _timed(ctrl.step, upper_s)
     ecu.stack.step = _timed(ecu.stack.step, stack_s)
     _, tick_s = lockstep(ecu, sim, 0.01, 0.0)

@@ -180,3 +180,49 @@ def test_every_controller_handles_braking_stop_and_go_and_cut_in(network, contro
     assert s["actuator_overlap_ticks"] == 0
     if name.startswith("stop-and-go"):
         assert s["final_speed_mps"] > 7.0  # drove off again behind the lead
+
+
+CUT_IN_WHILE_FOLLOWING = """
+name = "cut-in-while-following"
+duration_s = 35.0
+[ego]
+initial_speed_mps = 15.0
+set_speed_mps = 25.0
+time_gap_s = 1.5
+[[targets]]
+initial_gap_m = 27.5
+lane = 0
+speed_t_s = [0.0]
+speed_mps = [15.0]
+[[targets]]
+initial_gap_m = 20.0
+lane = 1
+speed_t_s = [0.0]
+speed_mps = [14.0]
+lane_change_at_s = 5.0
+lane_change_to = 0
+[[driver_events]]
+at_s = 15.0
+action = "time_gap"
+value = 2.5
+[sensors]
+noise = true
+seed = 5
+"""
+
+
+@pytest.mark.parametrize("controller", ["pid", "lqr", "lqg", "alqg", "mpc", "qlearn", "robust"])
+def test_a_new_target_and_a_new_time_gap_restart_the_controller(network, tmp_path, controller):
+    """A car cuts in 6 m inside the desired gap while following, later the driver lengthens the gap."""
+    import dataclasses
+    from acc_ecu.params import EcuParams
+    p = tmp_path / "c.toml"
+    p.write_text(CUT_IN_WHILE_FOLLOWING)
+    s, data = sil_summary(network, scenarios.load(p), dataclasses.replace(EcuParams(), controller=controller))
+    t, a, gap, v = (data.truth[k] for k in ("t_s", "ego_accel_mps2", "gap_m", "ego_speed_mps"))
+    # Measured: every controller brakes at -2.5 to -2.7 m/s^2 within 3 s (an estimator still tuned to the
+    # old target, as without the restart, reached only -1.4 (alqg) and -1.7 (lqg)), and takes up the 2.5 s gap by 32 s.
+    assert a[(t > 5.0) & (t < 8.0)].min() < -2.0
+    assert not s["collision"] and s["min_gap_m"] > 10.0
+    late = t > 32.0
+    assert np.max(np.abs(gap[late] - (2.5 * v[late] + 5.0))) < 0.5

@@ -192,18 +192,15 @@ def test_target_selection_keeps_cars_in_the_next_lane_out():
     assert select_target((), (CameraObject(25.0, 0.0, 1, 20.0, 4),), p) is None
 
 
-def test_a_new_time_gap_is_designed_off_the_tick_in_real_time_and_in_place_in_sil():
+def test_designs_per_time_gap_level_lazily_in_sil_and_all_up_front_in_real_time():
     from acc_ecu.designs import Designs
     params = EcuParams()
     sil = Designs(params, TICK)
-    assert sil.get(2.0) is sil.get(2.0) and sil.get(2.0) is not sil.get(1.5)
-    import threading
-    rt = Designs(params, TICK, background=True)
-    default = rt.get(1.5)
-    busy = threading.Event()
-    rt._pool.submit(busy.wait)  # hold the design thread, so the new design is surely not ready yet
-    assert rt.get(2.0) is default  # still designing: the nearest ready setting keeps control
-    busy.set()
-    rt.wait()
-    new = rt.get(2.0)
-    assert new is not default and np.allclose(new.k, lqr_gain(params, TICK, 2.0))
+    assert len(sil._ready) == 1  # just the default level
+    level, ctrl = sil.get(2.1)  # the nearest design level: 2.0 s
+    assert level * params.spacing.design_time_gap_step_s == pytest.approx(2.0)
+    assert np.allclose(ctrl.k, lqr_gain(params, TICK, 2.0))
+    assert sil.get(1.9)[1] is ctrl and sil.get(1.5)[1] is not ctrl
+    assert sil.get(0.3)[0] == sil.get(0.8)[0]  # out of range: clamped to the accepted range
+    rt = Designs(params, TICK, all_up_front=True)
+    assert len(rt._ready) == 5  # 1.0, 1.5, 2.0, 2.5, 3.0 s: nothing left to design inside a tick

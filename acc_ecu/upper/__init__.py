@@ -25,6 +25,7 @@ class FollowState:
     speed_mps: float
     gap_m: float
     u_prev_mps2: float = 0.0  # the desired acceleration the stack applied last tick (after arbitration, limits)
+    held: bool = False        # ... but it did not act on the car (standstill brake hold, driver's pedal)
 
 
 class UpperController(Protocol):
@@ -32,8 +33,8 @@ class UpperController(Protocol):
 
     ``step`` is called every tick while a target is tracked, whether or not the
     stack ends up following it (cruise may win the arbitration), so estimators
-    keep running; the state restarts from ``initial_state()`` when a new target
-    is acquired.
+    keep running; the state restarts from ``initial_state()`` when the target
+    changes (a new object ID) or the design level of the time gap does.
     """
 
     name: str

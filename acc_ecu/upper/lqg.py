@@ -51,7 +51,8 @@ class StateEstimator:
         z = np.array([x.d_err_m, x.v_rel_mps, x.a_f_mps2])
         if state is None:
             return LqgState(z, self.r.copy())
-        xe, p = predict(state.x, state.p, F=self.f, Q=self.q, u=x.u_prev_mps2, B=self.b)
+        u = 0.0 if x.held else x.u_prev_mps2  # a held demand (brake hold, driver's pedal) did not act
+        xe, p = predict(state.x, state.p, F=self.f, Q=self.q, u=u, B=self.b)
         xe, p = update(xe, p, z, self.r, H=self.h)
         return LqgState(xe, p)
 

@@ -7,8 +7,10 @@ current policy K is fitted by least squares to the temporal-difference equation
 regularisation (eq. 63) and standardised features (eq. 65); the greedy policy
 of the fit (eqs. 42-44) becomes the next K, unless a safeguard refuses it. The
 cost is the LQR's r = x'Qx + u'Ru, so on the design model the policy converges
-to the LQR gain; on the car it converges to the best linear policy for the car
-actually driven, which the design model only approximates.
+to the LQR gain (tested). On the simulated car it does not settle: the learned
+gain wanders from update to update (the car's dynamics below the three-state
+basis, sensor noise and the lead's motion all enter the fit), while the
+safeguards keep every accepted policy stabilising for the design model.
 
 Three choices the report does not make, each because its version fails here:
 - The controller samples and learns every ``sample_period_s`` (0.1 s), holding
@@ -153,7 +155,7 @@ class QlearnController:
         if s.start is not None:  # u_prev: what the stack applied during the tick that just ended
             if u_applied is None:
                 u_applied = x.u_prev_mps2
-            clean = clean and x.u_prev_mps2 == u_applied
+            clean = clean and x.u_prev_mps2 == u_applied and not x.held  # a held input did not act
         if s.tick % self.ticks_per_sample:
             return s.u_out, QlearnState(s.k, s.window, s.tick + 1, s.samples, s.start, s.u_out, u_applied, clean,
                                         s.updates, s.last_update)
