@@ -51,6 +51,11 @@ class LqrParams:
     q_a_f: float = param(1.0, 0.0, 1e4, "s^4/m^2", "weight on own acceleration (comfort)")
     r: float = param(8.0, 1e-4, 1e4, "s^4/m^2", "weight on desired acceleration")
 
+    def q_matrix(self):
+        """Q = diag(q1, q2, q3) of eq. 22, as the designs want it."""
+        import numpy as np
+        return np.diag([self.q_d_err, self.q_v_rel, self.q_a_f])
+
 
 @dataclass(frozen=True)
 class PidParams:
@@ -133,6 +138,14 @@ class AlqgParams:
     nominal_hi: float = param(1.4, 1e-3, 100.0, "-", "'nominal' level box, upper factor")
     higher_lo: float = param(2.5, 1e-3, 100.0, "-", "'higher' level box, lower factor (#8's Q3, the dead zone's R)")
     higher_hi: float = param(10.0, 1e-3, 100.0, "-", "'higher' level box, upper factor")
+
+    def check(self) -> None:
+        """Each level's box must be proper, and 'lower'/'higher' clear of 'nominal', as said above."""
+        from hilbase.errors import UserError
+        for a, b in (("lowest_lo", "lowest_hi"), ("lower_lo", "lower_hi"), ("nominal_lo", "nominal_hi"),
+                     ("higher_lo", "higher_hi"), ("lower_hi", "nominal_lo"), ("nominal_hi", "higher_lo")):
+            if not getattr(self, a) < getattr(self, b):
+                raise UserError(f"'alqg.{a}' = {getattr(self, a)} must be below 'alqg.{b}' = {getattr(self, b)}")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from conftest import follow_scenario, sil_summary
 from hilbase.errors import UserError
 
 TICK = 0.01
-G = 9.80665
+from acc_ecu.params import G_MPS2 as G
 ALQG = dataclasses.replace(EcuParams(), controller="alqg")
 
 
@@ -172,3 +172,12 @@ def test_sil_lead_brakes_to_stop(network):
     assert s["final_speed_mps"] < 0.05
     assert 3.0 < data.truth["gap_m"][-1] < 7.0
     assert s["min_accel_mps2"] >= -0.25 * G - 0.3
+
+
+def test_weight_boxes_out_of_order_are_refused(tmp_path):
+    from hilbase import params as hparams
+    from hilbase.errors import UserError
+    p = tmp_path / "cal.toml"
+    p.write_text("[alqg]\nnominal_lo = 0.4\n")  # below lower_hi = 0.5: a 'lower' rule could land on nominal
+    with pytest.raises(UserError, match=r"alqg\.lower_hi"):
+        hparams.load(EcuParams, p)

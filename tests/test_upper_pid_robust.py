@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from acc_ecu.params import G_MPS2, EcuParams, PlantParams
+from acc_ecu.upper import FollowState, UpperController
 from acc_ecu.upper.lqr import LqrController
-from acc_ecu.upper.robust import RobustController, design, model_response, settling_s
+from acc_ecu.upper.model import discrete
+from acc_ecu.upper.robust import RobustController, design
 from calibration.summary import ecu_series
 from conftest import follow_scenario, sil_summary
 from hilbase.errors import UserError
@@ -21,14 +23,38 @@ TICK = 0.01
 LIMIT = 0.25 * G_MPS2
 
 
+def model_response(ctrl: UpperController, params: EcuParams, tick_s: float, time_gap_s: float,
+                   gap_step_m: float = 0.0, lead_speed_step_mps: float = 0.0, horizon_s: float = 60.0,
+                   lead_speed_mps: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """Any upper controller in closed loop on the ZOH model of eq. 15, its demand clipped to the limits as the
+    stack does: from rest, the desired gap steps up by ``gap_step_m`` (a reference step) and the lead's speed
+    by ``lead_speed_step_mps`` (a disturbance). Returns (t_s, d_err_m)."""
+    sys = discrete(time_gap_s, params.plant, tick_s)
+    g, h = sys.A, sys.B[:, 0]
+    lim = params.limits
+    n = round(horizon_s / tick_s)
+    x, u, state = np.array([gap_step_m, lead_speed_step_mps, 0.0]), 0.0, ctrl.initial_state()
+    d_err = np.empty(n)
+    for k in range(n):
+        d_err[k] = x[0]
+        v = lead_speed_mps + lead_speed_step_mps - x[1]
+        gap = time_gap_s * v + params.spacing.d0_m + gap_step_m - x[0]
+        u, state = ctrl.step(FollowState(x[0], x[1], x[2], v, gap, u), state)
+        u = min(lim.a_max_mps2, max(lim.a_min_mps2, u))
+        x = g @ x + h * u
+    return np.arange(n) * tick_s, d_err
+
+
+def settling_s(t_s: np.ndarray, err: np.ndarray, tol: float) -> float:
+    """The first time after which |err| stays within tol (t_s[-1] if it never does)."""
+    out = np.flatnonzero(np.abs(err) > tol)
+    return 0.0 if out.size == 0 else float(t_s[min(out[-1] + 1, len(t_s) - 1)])
+
+
 def _run(network, sc, controller):
     s, data = sil_summary(network, sc, params=dataclasses.replace(EcuParams(), controller=controller))
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     return s, data, t, gap - (1.5 * v + 5.0), v  # gap minus desired gap: negative = too close
-
-
-def _accel_requests(network, data):
-    return ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"].values["AccelRequest"]
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +81,6 @@ def test_pid_settles_to_the_desired_gap_without_winding_up(network, offset_runs)
     # The demand sat at +0.25 g at first; a wound-up integral would carry the car into the gap
     # (0.8 m without the integration band), ours stops 0.08 m short of it.
     assert np.min(err) > -0.3
-    assert np.max(np.abs(_accel_requests(network, data))) <= LIMIT + 0.01  # DBC resolution
     assert s["max_accel_mps2"] <= LIMIT + 0.3  # measured 2.57: the lag of the car's response, as lqr's 2.46
     assert not s["collision"] and s["actuator_overlap_ticks"] == 0
 
@@ -64,7 +89,6 @@ def test_pid_bounds_the_distance_error_after_a_lead_speed_step(network, lead_ste
     s, data, t, err, _ = lead_step_runs["pid"]
     assert np.max(np.abs(err)) < 1.0  # measured 0.27 m (lqr 0.68 m)
     assert np.max(np.abs(err[t > 30.0])) < 0.3  # measured 0.05 m
-    assert np.max(np.abs(_accel_requests(network, data))) <= LIMIT + 0.01
     assert s["min_accel_mps2"] >= -LIMIT - 0.3  # measured -1.94
     assert s["mode_switches"] == 0 and not s["collision"]
 

@@ -15,7 +15,7 @@ def lqr_gain(params: EcuParams, tick_s: float, time_gap_s: float) -> np.ndarray:
     sys = discrete(time_gap_s, params.plant, tick_s)
     h = sys.B[:, :1]
     w = params.lqr
-    q = np.diag([w.q_d_err, w.q_v_rel, w.q_a_f])
+    q = w.q_matrix()
     k, _, _ = control.dlqr(sys.A, h, q, np.array([[w.r]]))
     return np.asarray(k).ravel()
 

@@ -57,7 +57,6 @@ class MpcState:
 
     z: np.ndarray | None = None  # decision vector of the last solve, None: cold start
     y: np.ndarray | None = None  # its dual
-    u_mps2: float | None = None  # the last output
     status: str = "cold"  # osqp's status of the last solve, or "fallback: <status>" when the LQR gain was used
 
 
@@ -85,7 +84,7 @@ class MpcController:
 
         sys = discrete(time_gap_s, params.plant, dt)
         self.a, b = np.asarray(sys.A), np.asarray(sys.B)[:, :1]
-        q = np.diag([w.q_d_err, w.q_v_rel, w.q_a_f])
+        q = w.q_matrix()
         terminal, _, _ = control.dare(self.a, b, q, np.array([[w.r]]))
         diff = sp.eye(n) - sp.eye(n, k=-1)  # row 0 is u_0 alone: u_prev enters through q and the bounds
         self.w_du = m.r_jerk / dt ** 2
@@ -143,11 +142,11 @@ class MpcController:
         res = self.solver.solve(raise_error=False)
         if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED:
             a = self._hard_limits(float(res.x[self.iu0]), u_ref)
-            return a, MpcState(res.x.copy(), res.y.copy(), a, res.info.status)
+            return a, MpcState(res.x.copy(), res.y.copy(), res.info.status)
         a = self._hard_limits(-float(self.k_lqr @ x0), u_ref)
         if res.info.status_val in UNFINISHED and np.all(np.isfinite(res.x)):
-            return a, MpcState(res.x.copy(), res.y.copy(), a, f"fallback: {res.info.status}")
-        return a, MpcState(u_mps2=a, status=f"fallback: {res.info.status}")
+            return a, MpcState(res.x.copy(), res.y.copy(), f"fallback: {res.info.status}")
+        return a, MpcState(status=f"fallback: {res.info.status}")
 
     def _hard_limits(self, a: float, u_ref: float) -> float:
         """The rate limit, then the acceleration limit (which wins should u_ref lie outside it).

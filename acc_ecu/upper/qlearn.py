@@ -114,7 +114,7 @@ class QlearnController:
     def __init__(self, params: EcuParams, tick_s: float, time_gap_s: float):
         self.p = params.qlearn
         w = params.lqr
-        self.q, self.r = np.diag([w.q_d_err, w.q_v_rel, w.q_a_f]), w.r
+        self.q, self.r = w.q_matrix(), w.r
         self.ticks_per_sample = max(1, round(self.p.sample_period_s / tick_s))
         self.period_s = self.ticks_per_sample * tick_s
         sys = discrete(time_gap_s, params.plant, self.period_s)

@@ -27,7 +27,7 @@ controller's input is held between samples, which measurements are not (at a 10 
 tick the two differ by about 1e-6 in the coefficients).
 
 The report rejected this design as too slow (Fig. 7: a 20 m desired-gap step "takes
-too much time to converge"). Measured with :func:`model_response` on the ZOH model
+too much time to converge"). Measured on the ZOH model (tests/test_upper_pid_robust.py's ``model_response``)
 (10 ms, tau_h 1.5 s, demand clipped at 0.25 g), against lqr:
 
 - its own plant explains Fig. 7: with the report's P (T_L = 7 s, K_L/T_L = 0.021)
@@ -51,7 +51,7 @@ import control
 import numpy as np
 
 from acc_ecu.params import EcuParams, PlantParams
-from acc_ecu.upper import FollowState, UpperController
+from acc_ecu.upper import FollowState
 from acc_ecu.upper.model import continuous, discrete
 from hilbase.errors import UserError
 
@@ -158,31 +158,3 @@ class RobustController:
         u = (sum(c * v for c, v in zip(self.n_r, rs)) + sum(c * v for c, v in zip(self.n_y, ys))
              - sum(c * v for c, v in zip(self.den_past, us)))
         return u, (rs[:-1], ys[:-1], (u, *us[:-1]))
-
-
-def model_response(ctrl: UpperController, params: EcuParams, tick_s: float, time_gap_s: float,
-                   gap_step_m: float = 0.0, lead_speed_step_mps: float = 0.0, horizon_s: float = 60.0,
-                   lead_speed_mps: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
-    """Any upper controller in closed loop on the ZOH model of eq. 15, its demand clipped to the limits as the
-    stack does: from rest, the desired gap steps up by ``gap_step_m`` (a reference step) and the lead's speed
-    by ``lead_speed_step_mps`` (a disturbance). Returns (t_s, d_err_m)."""
-    sys = discrete(time_gap_s, params.plant, tick_s)
-    g, h = sys.A, sys.B[:, 0]
-    lim = params.limits
-    n = round(horizon_s / tick_s)
-    x, u, state = np.array([gap_step_m, lead_speed_step_mps, 0.0]), 0.0, ctrl.initial_state()
-    d_err = np.empty(n)
-    for k in range(n):
-        d_err[k] = x[0]
-        v = lead_speed_mps + lead_speed_step_mps - x[1]
-        gap = time_gap_s * v + params.spacing.d0_m + gap_step_m - x[0]
-        u, state = ctrl.step(FollowState(x[0], x[1], x[2], v, gap, u), state)
-        u = min(lim.a_max_mps2, max(lim.a_min_mps2, u))
-        x = g @ x + h * u
-    return np.arange(n) * tick_s, d_err
-
-
-def settling_s(t_s: np.ndarray, err: np.ndarray, tol: float) -> float:
-    """The first time after which |err| stays within tol (t_s[-1] if it never does)."""
-    out = np.flatnonzero(np.abs(err) > tol)
-    return 0.0 if out.size == 0 else float(t_s[min(out[-1] + 1, len(t_s) - 1)])
