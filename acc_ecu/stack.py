@@ -55,7 +55,7 @@ class AccStack:
         sp = p.spacing
         time_gap = min(sp.time_gap_max_s, max(sp.time_gap_min_s, d.time_gap_s)) if d.time_gap_s > 0.0 \
             else sp.default_time_gap_s
-        desired_gap = time_gap * inp.speed_mps + p.spacing.d0_m
+        desired_gap = time_gap * inp.speed_mps + sp.d0_m
         target = None if faulted else select_target(inp.radar, inp.camera, p.perception)
 
         def out(mode: Mode, act: Actuation, a_req: float = 0.0) -> EcuOutputs:
