@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from acc_ecu import upper
 from acc_ecu.designs import Designs
 from acc_ecu.lower import Actuation, LowerController
 from acc_ecu.lower.simple_map import SimpleMap

@@ -70,7 +70,8 @@ def run_compare(controllers: list[str], scenario_names: list[str], noise: str,
         for name in controllers:
             p = dataclasses.replace(base, controller=name)
             data = run_sil(sc, p, vehicle, 0.01, network)
-            s = summarize(sc.name, name, data.truth, data.truth_meta, data.frames, network, data.tick)
+            series = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
+            s = summarize(sc.name, name, data.truth, data.truth_meta, series, len(data.frames), data.tick)
             a = data.truth["ego_accel_mps2"]
             peak = float(np.max(np.abs(a)))
             rows.append({"scenario": label, "controller": name,
@@ -78,8 +79,7 @@ def run_compare(controllers: list[str], scenario_names: list[str], noise: str,
                                               "rms_rel_speed_mps", "jerk_p95_mps3", "mode_switches", "collision")},
                          "peak_accel_mps2": peak, "peak_accel_g": peak / G_MPS2,
                          "compute_p50_ms": s["tick"]["compute_p50_ms"], "compute_p99_ms": s["tick"]["compute_p99_ms"]})
-            status = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"]
-            d_err, v_rel = following_errors(data.truth, status)
+            d_err, v_rel = following_errors(data.truth, series["ACC_STATUS"])
             traces.setdefault(label, {})[name] = Trace(data.truth["t_s"], d_err, a, v_rel)
     return rows, traces
 

@@ -67,10 +67,11 @@ def execute(req: RunRequest) -> dict:
         raise UserError(f"cannot create the output folder {out}: {e.strerror}") from None
     try:
         data = _run_sil(req, sc, params, vehicle, network, out) if req.sil else _run_realtime(req, sc, out)
-        summary = summarize(sc.name, params.controller, data.truth, data.truth_meta, data.frames, network, data.tick)
+        series = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
+        summary = summarize(sc.name, params.controller, data.truth, data.truth_meta, series, len(data.frames),
+                            data.tick)
         summary.update(mode="sil" if req.sil else "real-time", wall_s=data.wall_s, out_dir=str(out))
         if req.plot:
-            series = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
             report.plot_run(out / "report.png", f"{sc.name} — {params.controller} ({summary['mode']})",
                             data.truth, series)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -76,7 +76,7 @@ def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: flo
     return RunData(*sim.truth(), frames, tick, wall)
 
 
-def write_trace(frames, path: str | Path) -> int:
+def write_trace(frames, path: str | Path) -> None:
     """Write frames with python-can's logger for the file's suffix (.blf, .asc, .log)."""
     logger = can.Logger(str(path))
     try:
@@ -84,4 +84,3 @@ def write_trace(frames, path: str | Path) -> int:
             logger.on_message_received(m)
     finally:
         logger.stop()
-    return len(frames)

@@ -99,10 +99,10 @@ def following_errors(truth: dict[str, np.ndarray], status: Series) -> tuple[np.n
 
 
 def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta: dict,
-              frames: list[can.Message], network: Network, tick: dict) -> dict:
+              ser: dict[str, Series], frames_logged: int, tick: dict) -> dict:
+    """KPIs of one run; ``ser`` is :func:`ecu_series` of its frames (decoded once, by the caller)."""
     t = truth["t_s"]
     t_end = float(t[-1]) if t.size else 0.0
-    ser = ecu_series(frames, network, meta["t0_epoch"])
     status, thr, brk = (ser[n].between(0.0, t_end) for n in ("ACC_STATUS", "ACC_THROTTLE", "ACC_BRAKE"))
     gap, v, lead_v, a = truth["gap_m"], truth["ego_speed_mps"], truth["lead_speed_mps"], truth["ego_accel_mps2"]
 
@@ -143,7 +143,7 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
         "mode_switches": mode_switches(status),
         "actuator_overlap_ticks": overlap,
         "final_speed_mps": float(v[-1]),
-        "frames_logged": len(frames),
+        "frames_logged": frames_logged,
         "tick": tick,
     }
 

@@ -11,7 +11,7 @@ import pytest
 
 from acc_ecu.params import EcuParams
 from calibration.sil import run_sil
-from calibration.summary import summarize
+from calibration.summary import ecu_series, summarize
 from dbc import Network
 from vehicle_sim import scenario as scenarios
 from vehicle_sim.vehicle import VehicleParams
@@ -30,7 +30,8 @@ def sil_summary(network: Network, sc, params: EcuParams | None = None, tick_s: f
         sc = scenarios.load(sc)
     params = params or EcuParams()
     data = run_sil(sc, params, VehicleParams(), tick_s, network)
-    return summarize(sc.name, params.controller, data.truth, data.truth_meta, data.frames, network, data.tick), data
+    series = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
+    return summarize(sc.name, params.controller, data.truth, data.truth_meta, series, len(data.frames), data.tick), data
 
 
 def acc_hil(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess:

@@ -110,14 +110,14 @@ def test_driver_time_gap_cancel_resume_and_brake_pedal(network, tmp_path):
     p.write_text(DRIVER_TOML)
     from calibration.summary import ecu_series
     s, data = sil_summary(network, scenarios.load(p))
-    st = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"]
+    ser = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
+    st, thr = ser["ACC_STATUS"], ser["ACC_THROTTLE"]
     mode = lambda t: st.at(np.array([t]), "Mode")[0]
     t, gap, v = data.truth["t_s"], data.truth["gap_m"], data.truth["ego_speed_mps"]
     at = lambda x: int(np.searchsorted(t, x))
     assert mode(7.0) == Mode.FOLLOW
     assert gap[at(19.5)] == pytest.approx(2.5 * 15.0 + 5.0, abs=1.0)  # the longer time gap was taken up
     assert mode(21.0) == Mode.STANDBY and mode(25.0) == Mode.STANDBY  # cancelled
-    thr = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_THROTTLE"]
     assert thr.at(np.array([24.0]), "ThrottleActive")[0] == 0  # nothing commanded while off
     assert v[at(25.9)] < v[at(20.0)]  # coasting
     assert mode(28.0) == Mode.FOLLOW  # resumed

@@ -15,7 +15,6 @@ from acc_ecu.upper import FollowState, UpperController
 from acc_ecu.upper.lqr import LqrController
 from acc_ecu.upper.model import discrete
 from acc_ecu.upper.robust import RobustController, design
-from calibration.summary import ecu_series
 from conftest import follow_scenario, sil_summary
 from hilbase.errors import UserError
 
