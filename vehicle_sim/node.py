@@ -21,7 +21,7 @@ from vehicle_sim.driver import Driver
 from vehicle_sim.scenario import Scenario
 from vehicle_sim.sensors import CAMERA_SLOTS, RADAR_SLOTS, Sensors
 from vehicle_sim.truth import TruthRecorder
-from vehicle_sim.vehicle import Command, Vehicle, VehicleParams, VehicleState
+from vehicle_sim.vehicle import Command, DeadTime, Vehicle, VehicleParams, VehicleState
 from vehicle_sim.world import CAR_WIDTH_M, target_trajectories
 
 RADAR_FRAMES = tuple(f"RADAR_OBJ_{k + 1}" for k in range(RADAR_SLOTS))
@@ -37,6 +37,7 @@ class SimNode:
         self.network, self.scenario, self.dt_s = network, scenario, dt_s
         self.n_steps = int(round(scenario.duration_s / dt_s))
         self.vehicle = Vehicle(vehicle, dt_s)
+        self.powertrain_delay = DeadTime(vehicle.powertrain_delay_s, dt_s, vehicle.throttle_v_closed)
         self.state = VehicleState(v_mps=scenario.ego.initial_speed_mps)
         self.traj = target_trajectories(scenario, dt_s, self.n_steps + 1)
         self.sensors = Sensors(scenario.noise, scenario.seed, scenario.sensor_noise)
@@ -154,6 +155,7 @@ class SimNode:
             cmd = self._command(t)
             s = self.state
             self.recorder.step(s.x_m, s.v_mps, s.a_mps2, cmd.throttle_v, cmd.brake_bar, s.brake_bar)
-            self.state = self.vehicle.step(s, cmd, grade)
+            self.state = self.vehicle.step(s, Command(self.powertrain_delay.push(cmd.throttle_v), cmd.brake_bar),
+                                           grade)
             self.n += 1
         return frames

@@ -1,7 +1,8 @@
 """Longitudinal vehicle dynamics: one pure step per integration interval.
 
 Forces: powertrain (throttle voltage -> pedal fraction -> traction force limited by
-grip and power, through a first-order lag), brake (pressure command -> line
+grip and power, less the engine's drag at closed throttle, after a dead time and
+through a first-order lag), brake (pressure command -> line
 pressure through a lag -> force), aerodynamic drag, rolling resistance and grade.
 The car does not roll backwards: at a stop, resistance and brake hold it until the
 drive force overcomes them. Semi-implicit Euler at 1 ms is far inside the
@@ -36,6 +37,12 @@ class VehicleParams:
     drive_force_max_n: float = param(6000.0, 500.0, 30000.0, "N", "traction limit at full throttle")
     drive_power_max_w: float = param(90e3, 10e3, 500e3, "W", "engine power at the wheels")
     powertrain_lag_s: float = param(0.25, 0.01, 2.0, "s", "throttle-to-force time constant")
+    powertrain_delay_s: float = param(0.1, 0.0, 0.5, "s",
+                                      "throttle-to-force dead time (intake filling, combustion, driveline)")
+    engine_brake_force_n: float = param(700.0, 0.0, 5000.0, "N",
+                                        "drag of the engine at closed throttle (pumping, friction), less as the "
+                                        "pedal opens, fading out below engine_brake_fade_mps (clutch, converter)")
+    engine_brake_fade_mps: float = param(3.0, 0.1, 10.0, "m/s", "engine braking fades out below this speed")
     throttle_v_closed: float = param(0.5, 0.0, 2.0, "V", "sensor voltage at 0 % pedal")
     throttle_v_open: float = param(4.5, 3.0, 5.0, "V", "sensor voltage at 100 % pedal")
     brake_force_per_bar_n: float = param(100.0, 10.0, 500.0, "N/bar", "brake force per bar")
@@ -76,7 +83,9 @@ class Vehicle:
         p, dt = self.p, self.dt_s
         frac = (cmd.throttle_v - p.throttle_v_closed) / self._v_span
         frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
-        f_cmd = frac * min(p.drive_force_max_n, p.drive_power_max_w / max(s.v_mps, 1.0))
+        fade = s.v_mps / p.engine_brake_fade_mps if s.v_mps < p.engine_brake_fade_mps else 1.0
+        f_cmd = frac * min(p.drive_force_max_n, p.drive_power_max_w / max(s.v_mps, 1.0)) \
+            - (1.0 - frac) * p.engine_brake_force_n * fade
         drive = s.drive_force_n + (f_cmd - s.drive_force_n) * self._a_pt
         bar_cmd = min(max(cmd.brake_bar, 0.0), p.brake_pressure_max_bar)
         bar = s.brake_bar + (bar_cmd - s.brake_bar) * self._a_br
@@ -97,6 +106,25 @@ class Vehicle:
             v_next = max(0.0, a * dt)
         x = s.x_m + 0.5 * (v + v_next) * dt
         return VehicleState(x, v_next, a, drive, bar)
+
+
+class DeadTime:
+    """A delay line of whole integration steps: the powertrain's dead time.
+
+    Kept outside :meth:`Vehicle.step` so that step stays a pure function of a small
+    state; the simulator node owns the line, as it owns the command it feeds.
+    """
+
+    def __init__(self, delay_s: float, dt_s: float, initial: float):
+        self._line = [initial] * max(1, int(round(delay_s / dt_s)) + 1)
+        self._k = 0
+
+    def push(self, x: float) -> float:
+        """Put this step's input in, take out the one from ``delay_s`` ago."""
+        line, k = self._line, self._k
+        line[k] = x
+        k = self._k = (k + 1) % len(line)
+        return line[k]
 
 
 def builtin_vehicle_names() -> list[str]:
