@@ -22,7 +22,7 @@ class SpacingParams:
 
     d0_m: float = param(5.0, 1.0, 20.0, "m", "standstill distance d0")
     default_time_gap_s: float = param(1.5, 0.8, 3.0, "s", "tau_h until the driver's setting arrives")
-    time_gap_min_s: float = param(0.8, 0.5, 3.0, "s", "shortest time gap accepted (ISO 15622: 0.8 s)")
+    time_gap_min_s: float = param(0.8, 0.8, 3.0, "s", "shortest time gap accepted (ISO 15622: 0.8 s)")
     time_gap_max_s: float = param(3.0, 0.8, 5.0, "s", "longest time gap accepted")
     design_time_gap_step_s: float = param(0.5, 0.05, 1.0, "s",
                                           "controllers are designed for time gaps on this grid (a few distance "
@@ -218,33 +218,86 @@ class RobustParams:
 
 @dataclass(frozen=True)
 class CruiseParams:
-    """Speed control when no target is followed: a_des = k * (v_set - v)."""
+    """Speed control (CCS) when no target is followed: a_des = k * (v_set - v)."""
 
     k_speed_per_s: float = param(0.35, 0.05, 2.0, "1/s", "speed-error gain")
-    mode_hysteresis_mps2: float = param(0.05, 0.0, 1.0, "m/s^2",
-                                        "margin before cruise/follow arbitration changes its choice")
+
+
+@dataclass(frozen=True)
+class SwitchingParams:
+    """Throttle/brake and CCS/ACC switching [report: Switching logic]."""
+
+    buffer_mps2: float = param(0.05 * G_MPS2, 0.0, 0.2 * G_MPS2, "m/s^2",
+                               "[report] half-width h of the buffer zone around the coast-down line: throttle above "
+                               "it by more than h, brake below it by more than h, neither inside")
+    t_safety: float = param(1.12, 1.0, 2.0, "-",
+                            "[report] in distance control the gap may grow to t_safety * d_desire before speed "
+                            "control takes over again (L_desire)")
+    lead_faster_mps: float = param(1.0, 0.0, 5.0, "m/s",
+                                   "velocity criterion: a lead this much faster than ego while distance control "
+                                   "still slows the car hands over to speed control")
+    approach_margin_mps2: float = param(0.1, 0.0, 1.0, "m/s^2",
+                                        "approach criterion (ours): distance control starts once it asks this much "
+                                        "less than speed control, before the gap is down to d_desire")
 
 
 @dataclass(frozen=True)
 class ModeParams:
-    """Driver override and stop & go thresholds."""
+    """Driver override, stop & go and fault handover."""
 
     accel_pedal_override_pct: float = param(3.0, 0.0, 50.0, "%", "accelerator pedal above this overrides ACC")
     resume_accel_mps2: float = param(0.3, 0.0, 2.0, "m/s^2", "demand that releases the standstill hold")
     lead_drives_off_mps: float = param(0.5, 0.1, 5.0, "m/s", "lead must pull away this fast to release the hold")
+    auto_resume_s: float = param(3.0, 0.0, 30.0, "s",
+                                 "a stop shorter than this resumes by itself when the lead drives off; after a "
+                                 "longer one the driver's resume is needed (full-speed-range ACC)")
+    standstill_speed_mps: float = param(0.1, 0.0, 1.0, "m/s", "below this the car counts as stopped")
+    stop_speed_mps: float = param(2.0, 0.0, 5.0, "m/s",
+                                  "below this, behind a stopped lead, the car is brought to a stop at d0 rather "
+                                  "than creeping up on it")
+    stop_decel_mps2: float = param(0.8, 0.1, 2.0, "m/s^2",
+                                   "least deceleration of that stop (beyond the coast line and buffer zone, so it "
+                                   "brakes)")
+    standstill_hold_bar: float = param(20.0, 0.0, 80.0, "bar", "pressure that holds the car at a stop")
+    fault_brake_ramp_bar_per_s: float = param(20.0, 1.0, 200.0, "bar/s",
+                                              "on a fault the brake request is ramped out at this rate (a stopped "
+                                              "car keeps its hold): a controlled handover, not a release")
 
 
 @dataclass(frozen=True)
 class LimitParams:
-    """Comfort envelope for the desired acceleration [report: u in [-0.25 g, 0.25 g]]."""
+    """Comfort envelope for the desired acceleration [report: u in [-0.25 g, 0.25 g]], ISO 15622 jerk."""
 
     a_max_mps2: float = param(0.25 * G_MPS2, 0.1, 0.5 * G_MPS2, "m/s^2", "largest desired acceleration")
-    a_min_mps2: float = param(-0.25 * G_MPS2, -0.5 * G_MPS2, -0.1, "m/s^2", "largest desired deceleration")
+    a_min_mps2: float = param(-0.25 * G_MPS2, -0.35 * G_MPS2, -0.1, "m/s^2",
+                              "largest desired deceleration (ISO 15622 allows 3.5 m/s^2 averaged at speed)")
+    jerk_max_mps3: float = param(2.5, 0.5, 5.0, "m/s^3",
+                                 "rate limit on the desired acceleration (ISO 15622: 2.5 m/s^3 at high speed)")
 
 
 @dataclass(frozen=True)
-class LowerParams:
-    """The ECU's own model of the car, for the simple acceleration-to-actuator map.
+class SafetyParams:
+    """Forward collision warning and automatic emergency braking, beyond the comfort envelope."""
+
+    fcw_ttc_s: float = param(2.5, 0.5, 6.0, "s", "warn when time-to-collision falls below this")
+    aeb_ttc_s: float = param(1.4, 0.3, 4.0, "s", "brake automatically when time-to-collision falls below this")
+    aeb_release_ttc_s: float = param(3.0, 0.5, 10.0, "s",
+                                     "emergency braking ends once the car stopped, or it no longer closes in "
+                                     "and time-to-collision is above this")
+    aeb_decel_mps2: float = param(8.0, 3.0, 11.0, "m/s^2", "deceleration the emergency brake asks for")
+    aeb_pressure_max_bar: float = param(160.0, 20.0, 250.0, "bar", "largest pressure the emergency brake may request")
+    min_speed_mps: float = param(1.0, 0.0, 10.0, "m/s", "no warning or emergency braking below this speed")
+    fcw_hold_s: float = param(1.0, 0.0, 5.0, "s", "a warning stays on at least this long")
+
+    def check(self) -> None:
+        from hilbase.errors import UserError
+        if not self.aeb_ttc_s < self.fcw_ttc_s <= self.aeb_release_ttc_s:
+            raise UserError("'safety' thresholds must satisfy aeb_ttc_s < fcw_ttc_s <= aeb_release_ttc_s")
+
+
+@dataclass(frozen=True)
+class VehicleModelParams:
+    """The ECU's own model of the car: feed-forward, coast-down (switching) line, brake gain.
 
     Deliberately the ECU's estimate, not the simulator's truth: the box on the
     bench knows only what was calibrated into it.
@@ -259,11 +312,84 @@ class LowerParams:
     throttle_v_closed: float = param(0.5, 0.0, 2.0, "V", "throttle voltage at 0 %")
     throttle_v_open: float = param(4.5, 3.0, 5.0, "V", "throttle voltage at 100 %")
     brake_force_per_bar_n: float = param(100.0, 10.0, 500.0, "N/bar", "brake force per bar of pressure")
-    brake_pressure_max_bar: float = param(80.0, 10.0, 200.0, "bar", "largest pressure the ACC may request")
-    ki_accel_per_s: float = param(0.8, 0.0, 10.0, "1/s", "integral gain on acceleration error")
-    correction_max_mps2: float = param(1.0, 0.0, 3.0, "m/s^2", "bound on the integral correction")
-    standstill_hold_bar: float = param(20.0, 0.0, 80.0, "bar", "pressure that holds the car at a stop")
-    standstill_speed_mps: float = param(0.1, 0.0, 1.0, "m/s", "below this the car counts as stopped")
+    engine_brake_force_n: float = param(650.0, 0.0, 5000.0, "N",
+                                        "engine drag at closed throttle estimate (part of the coast-down line)")
+    engine_brake_fade_mps: float = param(3.0, 0.1, 10.0, "m/s", "engine braking fades out below this speed")
+    powertrain_delay_s: float = param(0.1, 0.0, 0.5, "s",
+                                      "throttle-to-force dead time estimate: the throttle PID's error is taken "
+                                      "against a_des delayed by this and lagged by powertrain_lag_s")
+    powertrain_lag_s: float = param(0.25, 0.0, 2.0, "s", "throttle-to-force time constant estimate")
+
+    def engine_brake_n(self, speed_mps: float) -> float:
+        """Engine drag at closed throttle at this speed."""
+        fade = min(1.0, max(0.0, speed_mps) / self.engine_brake_fade_mps)
+        return self.engine_brake_force_n * fade
+
+
+@dataclass(frozen=True)
+class ThrottleParams:
+    """Fuzzy gain-scheduled PID on the acceleration error, output throttle % [report: Throttle Controller].
+
+    k_p and k_i move inside Ziegler-Nichols ranges from the ultimate gain K_u and period T_u of the
+    throttle loop under P control (eqs. 67-68); ``acc-hil identify`` measures K_u and T_u on the
+    simulated plant and prints this table.
+
+    The defaults are ours: the report gives none for K_u, T_u, and its factors (0.3, 0.7, 1, 0.25)
+    are for a PID that works alone. Ours only trims the vehicle model's feed-forward, on a measured
+    acceleration with 0.05 m/s^2 of noise, so it runs softer: k_p 15-35 %/(m/s^2) (gain margin 2.5
+    or more), k_i 40-160 %/(m/s^2)/s. The report's factors (k_p 26-62, k_i 170-680) leave the loop
+    near its stability limit on vehicle_sim: a +1 m/s^2 step overshoots 17 % and still swings
+    0.17 m/s^2 after 1.5 s. Ours: 90 % in 0.67 s (0.1 s of it the car's dead time), 2 % over,
+    0.3 % rms throttle jitter from the sensor noise, a 3 % grade trimmed out in 0.45 s.
+    """
+
+    lpf_wn_rad_s: float = param(10.0, 1.0, 50.0, "rad/s", "[report] natural frequency of the 2nd-order low-pass on a_des")
+    lpf_zeta: float = param(1.0, 0.3, 2.0, "-", "[report] damping of that low-pass")
+    k_fe: float = param(2.0, 0.01, 100.0, "s^2/m",
+                        "input scaling of e onto the fuzzy universe [-1, 1]: |e| >= 0.5 m/s^2 is big (a transient)")
+    k_fec: float = param(0.2, 0.001, 100.0, "s^3/m",
+                         "input scaling of de/dt onto [-1, 1]: 5 m/s^3 is big; the filtered sensor noise is ~1 m/s^3")
+    k_fp: float = param(1.0, 0.0, 2.0, "-", "output scaling of u_fp (clipped to [0, 1])")
+    k_fi: float = param(1.0, 0.0, 2.0, "-", "output scaling of u_fi (clipped to [0, 1])")
+    ku_pct_per_mps2: float = param(88.0, 0.1, 1000.0, "%/(m/s^2)",
+                                   "ultimate gain K_u (acc-hil identify); default: a relay of +/-3 % on vehicle_sim's "
+                                   "default car at 5-15 m/s, 10 ms tick, one tick of delay, accel_filter_s in the loop")
+    tu_s: float = param(0.52, 0.01, 10.0, "s", "ultimate period T_u (acc-hil identify); default: that relay's")
+    zn_kp_min: float = param(0.17, 0.0, 1.0, "-", "k_p,min = zn_kp_min * K_u (report: 0.3)")
+    zn_kp_max: float = param(0.4, 0.0, 1.0, "-", "k_p,max = zn_kp_max * K_u (report: 0.7)")
+    zn_ti_max_tu: float = param(4.2, 0.05, 10.0, "-", "k_i,min = K_u / (zn_ti_max_tu * T_u) (report: 1)")
+    zn_ti_min_tu: float = param(1.05, 0.01, 10.0, "-", "k_i,max = K_u / (zn_ti_min_tu * T_u) (report: 0.25)")
+    kd_pct_s_per_mps2: float = param(0.0, 0.0, 100.0, "%/(m/s^3)",
+                                     "fixed derivative gain k_d; 0: de/dt of the noisy measurement only schedules")
+    feedforward: float = param(1.0, 0.0, 1.5, "-",
+                               "share of the vehicle model's throttle for a_des added to the PID (0: PID alone, "
+                               "as the report; 1: the PID only corrects the model's error)")
+    rate_pct_per_s: float = param(200.0, 1.0, 2000.0, "%/s",
+                                  "throttle rate limit: 8 m/s^3 of drive force at low speed, above what the "
+                                  "jerk-limited demand needs at any speed (133 %/s at 30 m/s)")
+    accel_filter_s: float = param(0.05, 0.0, 1.0, "s", "time constant of the low-pass on the measured acceleration")
+
+    def check(self) -> None:
+        from hilbase.errors import UserError
+        if self.zn_kp_min > self.zn_kp_max or self.zn_ti_max_tu < self.zn_ti_min_tu:
+            raise UserError("'throttle' Ziegler-Nichols factors must give k_p,min <= k_p,max and k_i,min <= k_i,max")
+
+
+@dataclass(frozen=True)
+class BrakeParams:
+    """Incremental PID on brake pressure, eqs. 74-75 [report: Brake Controller]; the report gives no gains.
+
+    Ours, tuned in closed loop on vehicle_sim with the feed-forward (16 bar per m/s^2 on the
+    default model): a -2 m/s^2 step reaches 90 % in 0.35 s, 4 % over (the model's 7 % mass
+    error), 0.2 bar rms of pressure noise; a 3 % grade is trimmed out in 0.55 s.
+    """
+
+    kp_bar_per_mps2: float = param(15.0, 0.0, 200.0, "bar/(m/s^2)", "K_p")
+    ti_s: float = param(0.3, 0.01, 100.0, "s", "integral time T_i")
+    td_s: float = param(0.0, 0.0, 10.0, "s", "derivative time T_d")
+    feedforward: float = param(1.0, 0.0, 1.5, "-", "share of the vehicle model's pressure for a_des added")
+    rate_bar_per_s: float = param(150.0, 1.0, 2000.0, "bar/s", "pressure rate limit in comfort braking")
+    pressure_max_bar: float = param(80.0, 10.0, 200.0, "bar", "largest pressure comfort ACC may request")
 
 
 @dataclass(frozen=True)
@@ -300,9 +426,13 @@ class EcuParams:
     qlearn: QlearnParams = field(default_factory=QlearnParams)
     robust: RobustParams = field(default_factory=RobustParams)
     cruise: CruiseParams = field(default_factory=CruiseParams)
+    switching: SwitchingParams = field(default_factory=SwitchingParams)
     modes: ModeParams = field(default_factory=ModeParams)
     limits: LimitParams = field(default_factory=LimitParams)
-    lower: LowerParams = field(default_factory=LowerParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    vehicle_model: VehicleModelParams = field(default_factory=VehicleModelParams)
+    throttle: ThrottleParams = field(default_factory=ThrottleParams)
+    brake: BrakeParams = field(default_factory=BrakeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
     timeouts: TimeoutParams = field(default_factory=TimeoutParams)
 

@@ -1,8 +1,8 @@
 """Lower controllers: desired acceleration in, throttle voltage or brake pressure out.
 
-Every lower controller has the same small interface (:class:`LowerController`);
-the simple feed-forward map is the first one, the fuzzy-PID throttle and the
-incremental-PID brake replace it behind the same calls.
+Every lower controller has the same small interface (:class:`LowerController`), so the
+stack never knows which actuator is in use or why; exactly one of throttle and brake is
+active at any time, by construction.
 """
 
 from __future__ import annotations
@@ -22,11 +22,22 @@ class Actuation:
 class LowerController(Protocol):
     def initial_state(self) -> Any: ...
 
-    def step(self, a_des_mps2: float, speed_mps: float, accel_mps2: float, state: Any) -> tuple[Actuation, Any]:
-        """Track the desired acceleration for one tick."""
+    def step(self, a_des_mps2: float, speed_mps: float, accel_mps2: float, state: Any,
+             emergency: bool = False) -> tuple[Actuation, Any]:
+        """Track the desired acceleration for one tick.
 
-    def idle(self) -> Actuation:
-        """Neither actuator: throttle closed, no brake request."""
+        ``emergency``: the automatic emergency brake asks for ``a_des_mps2``; it goes to the
+        brake without the comfort low-pass, buffer zone or rate limit, up to the AEB pressure.
+        """
 
-    def hold(self) -> Actuation:
-        """Keep the stopped car stopped."""
+    def idle(self, state: Any) -> tuple[Actuation, Any]:
+        """Neither actuator (throttle closed, no brake); the controllers start afresh next time."""
+
+    def hold(self, state: Any) -> tuple[Actuation, Any]:
+        """Keep the stopped car stopped with the standstill hold pressure."""
+
+    def handover(self, state: Any) -> tuple[Actuation, Any]:
+        """After a fault: throttle closed at once, the brake request ramped out from its last value."""
+
+    def coast_decel_mps2(self, speed_mps: float) -> float:
+        """The switching line: the car's acceleration with throttle closed and no brake (negative)."""
