@@ -2,9 +2,9 @@
 
 Buttons act on their rising edge, as momentary switches do. Set engages at the
 driver's requested set speed (or the current speed if none is requested); resume
-re-engages at the last set speed; cancel and the brake pedal disengage. The
-CCS/ACC choice itself is made in the stack by arbitration between the cruise and
-the following demand.
+re-engages at the last set speed (and, at a stop, tells the standstill hold the
+driver wants to go); cancel and the brake pedal disengage. Whether ACC controls
+speed or distance is decided in :mod:`acc_ecu.switching`.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ class Engagement:
     set_pressed: bool = False
     resume_pressed: bool = False
     cancel_pressed: bool = False
+    resume_request: bool = False  # resume pressed this tick (its rising edge)
 
 
 def step_engagement(d: DriverInputs, speed_mps: float, faulted: bool, s: Engagement) -> Engagement:
@@ -44,4 +45,5 @@ def step_engagement(d: DriverInputs, speed_mps: float, faulted: bool, s: Engagem
         engaged = True
     if engaged and d.set_speed_request_mps > 0.0:
         set_speed = d.set_speed_request_mps  # the HMI's set-speed changes while engaged
-    return Engagement(engaged, set_speed, d.set_button, d.resume_button, d.cancel_button)
+    return Engagement(engaged, set_speed, d.set_button, d.resume_button, d.cancel_button,
+                      resume_edge and engaged)

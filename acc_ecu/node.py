@@ -115,8 +115,8 @@ def _signals(name: str, o: EcuOutputs) -> dict[str, float]:
     if name == "ACC_THROTTLE":
         return {"ThrottleActive": int(o.throttle_active), "ThrottleVoltage": o.throttle_v}
     if name == "ACC_BRAKE":
-        return {"BrakeActive": int(o.brake_active), "EmergencyBrake": 0, "BrakePressure": o.brake_bar}
+        return {"BrakeActive": int(o.brake_active), "EmergencyBrake": int(o.emergency_brake), "BrakePressure": o.brake_bar}
     return {"Mode": int(o.mode), "TargetDetected": int(o.target_detected), "SetSpeed": o.set_speed_mps,
-            "TimeGap": o.time_gap_s, "FaultReason": int(o.fault), "FCW": 0, "TakeOverRequest": int(o.take_over_request),
+            "TimeGap": o.time_gap_s, "FaultReason": int(o.fault), "FCW": int(o.fcw), "TakeOverRequest": int(o.take_over_request),
             "AccelRequest": o.accel_request_mps2, "DesiredGap": o.desired_gap_m,
             "FaultSource": int(o.fault_source)}

@@ -351,10 +351,10 @@ class ThrottleParams:
                          "input scaling of de/dt onto [-1, 1]: 5 m/s^3 is big; the filtered sensor noise is ~1 m/s^3")
     k_fp: float = param(1.0, 0.0, 2.0, "-", "output scaling of u_fp (clipped to [0, 1])")
     k_fi: float = param(1.0, 0.0, 2.0, "-", "output scaling of u_fi (clipped to [0, 1])")
-    ku_pct_per_mps2: float = param(88.0, 0.1, 1000.0, "%/(m/s^2)",
-                                   "ultimate gain K_u (acc-hil identify); default: a relay of +/-3 % on vehicle_sim's "
-                                   "default car at 5-15 m/s, 10 ms tick, one tick of delay, accel_filter_s in the loop")
-    tu_s: float = param(0.52, 0.01, 10.0, "s", "ultimate period T_u (acc-hil identify); default: that relay's")
+    ku_pct_per_mps2: float = param(90.6, 0.1, 1000.0, "%/(m/s^2)",
+                                   "ultimate gain K_u; default: `acc-hil identify` on the default car at 50 km/h, "
+                                   "10 ms tick, sensor noise on")
+    tu_s: float = param(0.497, 0.01, 10.0, "s", "ultimate period T_u; default: the same identification")
     zn_kp_min: float = param(0.17, 0.0, 1.0, "-", "k_p,min = zn_kp_min * K_u (report: 0.3)")
     zn_kp_max: float = param(0.4, 0.0, 1.0, "-", "k_p,max = zn_kp_max * K_u (report: 0.7)")
     zn_ti_max_tu: float = param(4.2, 0.05, 10.0, "-", "k_i,min = K_u / (zn_ti_max_tu * T_u) (report: 1)")

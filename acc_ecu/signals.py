@@ -103,3 +103,5 @@ class EcuOutputs:
     fault: FaultReason
     fault_source: FaultSource
     take_over_request: bool = False
+    fcw: bool = False
+    emergency_brake: bool = False

@@ -109,7 +109,7 @@ def test_stale_radar_faults_with_zero_throttle_and_its_source(network, ecu_and_t
             assert o.fault == FaultReason.NONE, t
         elif t > 0.1 + 3 * radar_period + TICK:
             assert (o.mode, o.fault, o.fault_source) == (Mode.FAULT, FaultReason.INPUT_STALE, FaultSource.RADAR), t
-            assert not o.throttle_active and o.throttle_v <= EcuParams().lower.throttle_v_closed
+            assert not o.throttle_active and o.throttle_v <= EcuParams().vehicle_model.throttle_v_closed
         t = round(t + TICK, 6)
 
 
