@@ -1,4 +1,4 @@
-"""report.png: gap and desired gap, speeds, acceleration, throttle, brake and mode over time."""
+"""report.png: gap and desired gap, speeds, acceleration, throttle, brake (AEB shaded) and mode (FCW shaded)."""
 
 from __future__ import annotations
 
@@ -33,8 +33,14 @@ def plot_run(path: str | Path, title: str, truth: dict[str, np.ndarray], ser: di
     ax[3].set_ylabel("V")
     ax[4].step(brk.t_s, brk.values.get("BrakePressure", []), where="post", label="brake command")
     ax[4].plot(t, truth["brake_actual_bar"], label="brake line (truth)")
+    if "EmergencyBrake" in brk.values:
+        ax[4].fill_between(brk.t_s, 0, 1, where=brk.values["EmergencyBrake"] > 0.5, step="post", alpha=0.25,
+                           color="red", transform=ax[4].get_xaxis_transform(), label="AEB")
     ax[4].set_ylabel("bar")
     ax[5].step(st.t_s, st.values.get("Mode", []), where="post", label="mode")
+    if "FCW" in st.values:
+        ax[5].fill_between(st.t_s, 0, 1, where=st.values["FCW"] > 0.5, step="post", alpha=0.25, color="orange",
+                           transform=ax[5].get_xaxis_transform(), label="FCW")
     ax[5].set_yticks([m.value for m in Mode], [m.name for m in Mode])
     ax[5].set_xlabel("scenario time (s)")
     for a in ax:

@@ -18,7 +18,10 @@ import can
 import numpy as np
 
 from acc_ecu.signals import FaultReason, Mode
+from calibration import iso15622
 from dbc import E2EStatus, Network
+
+AUTOMATIC_MODES = (Mode.CRUISE, Mode.FOLLOW, Mode.STANDSTILL)
 
 @dataclass
 class Series:
@@ -88,6 +91,23 @@ def mode_switches(status: Series) -> int:
     return int(np.count_nonzero(m[1:] != m[:-1]))
 
 
+def rising_edges(x: np.ndarray) -> int:
+    on = x > 0.5
+    return int(np.count_nonzero(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0))
+
+
+def actuator_switches(thr: Series, brk: Series, half_tick_s: float) -> tuple[int, int]:
+    """(overlap ticks, changes between throttle, brake and neither) from the ECU's actuator frames.
+
+    Throttle and brake frames of one ECU tick leave a fraction of a millisecond apart: each
+    throttle frame is paired with the brake frame nearest to it (same tick), not the one before.
+    """
+    thr_on = thr.values.get("ThrottleActive", np.zeros(0)) > 0.5
+    brk_on = brk.nearest(thr.t_s, "BrakeActive", half_tick_s, default=0.0) > 0.5
+    state = thr_on.astype(int) - brk_on.astype(int)
+    return int(np.count_nonzero(thr_on & brk_on)), int(np.count_nonzero(state[1:] != state[:-1]))
+
+
 def following_errors(truth: dict[str, np.ndarray], status: Series) -> tuple[np.ndarray, np.ndarray]:
     """Distance error (true gap minus the ECU's desired gap) and relative speed on the truth's time axis,
     NaN wherever the ECU was not following a target."""
@@ -119,12 +139,10 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
         rms_d = max_d = rms_v = None
     jerk = np.abs(np.diff(a) / np.diff(t)) if t.size > 1 else np.zeros(1)
 
-    # Throttle and brake frames of one ECU tick leave a fraction of a millisecond apart: pair each
-    # throttle frame with the brake frame nearest to it (same tick), not with the one before it.
-    half_tick_s = 0.5e-3 * tick["period_nominal_ms"]
-    thr_active = thr.values.get("ThrottleActive", np.zeros(0)) > 0.5
-    brake_same_tick = brk.nearest(thr.t_s, "BrakeActive", half_tick_s, default=0.0) > 0.5
-    overlap = int(np.count_nonzero(thr_active & brake_same_tick))
+    overlap, switches = actuator_switches(thr, brk, 0.5e-3 * tick["period_nominal_ms"])
+    mode = status.at(t, "Mode", before=-1)
+    aeb = brk.at(t, "EmergencyBrake", before=0.0) > 0.5 if brk.t_s.size else np.zeros(t.shape, bool)
+    iso = iso15622.check(t, v, a, gap, lead_v, np.isin(mode, AUTOMATIC_MODES), mode == Mode.FOLLOW, aeb)
 
     return {
         "scenario": scenario,
@@ -142,6 +160,10 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
         "jerk_p95_mps3": float(np.percentile(jerk, 95)),
         "mode_switches": mode_switches(status),
         "actuator_overlap_ticks": overlap,
+        "actuator_switches": switches,
+        "fcw_count": rising_edges(status.values.get("FCW", np.zeros(0))),
+        "aeb_count": rising_edges(brk.values.get("EmergencyBrake", np.zeros(0))),
+        "iso15622": iso,
         "final_speed_mps": float(v[-1]),
         "frames_logged": frames_logged,
         "tick": tick,
@@ -152,7 +174,7 @@ def human(s: dict) -> str:
     """A few lines for the terminal."""
     def f(x, unit, fmt="{:.2f}"):
         return "n/a" if x is None else fmt.format(x) + " " + unit
-    tk = s["tick"]
+    tk, iso = s["tick"], s["iso15622"]
     return "\n".join([
         f"scenario {s['scenario']} ({s['controller']}), {s['duration_s']:.1f} s: "
         + ("COLLISION" if s["collision"] else "no collision"),
@@ -161,8 +183,12 @@ def human(s: dict) -> str:
         f"rms relative speed {f(s['rms_rel_speed_mps'], 'm/s')}",
         f"  accel {s['min_accel_mps2']:.2f}..{s['max_accel_mps2']:.2f} m/s^2, jerk p95 {s['jerk_p95_mps3']:.2f} m/s^3, "
         f"final speed {s['final_speed_mps']:.2f} m/s",
-        f"  mode switches {s['mode_switches']}, throttle+brake overlap {s['actuator_overlap_ticks']} ticks, "
-        f"{s['frames_logged']} frames logged",
+        f"  mode switches {s['mode_switches']}, actuator switches {s['actuator_switches']}, "
+        f"throttle+brake overlap {s['actuator_overlap_ticks']} ticks, {s['frames_logged']} frames logged",
+        f"  FCW {s['fcw_count']}x, AEB {s['aeb_count']}x; ISO 15622 (normal ACC): "
+        f"decel {iso['max_decel_2s_mps2']:.2f} m/s^2 over 2 s ({'ok' if iso['decel_ok'] else 'EXCEEDED'}), "
+        f"jerk {iso['max_jerk_1s_mps3']:.2f} m/s^3 over 1 s ({'ok' if iso['jerk_ok'] else 'EXCEEDED'}), "
+        f"steady time gap {f(iso['min_steady_time_gap_s'], 's')} ({'ok' if iso['time_gap_ok'] else 'BELOW 0.8 s'})",
         f"  ECU tick: period {tk['period_mean_ms']:.3f} ms, jitter p99 {tk['jitter_p99_ms']:.3f} ms, "
         f"compute p99 {tk['compute_p99_ms']:.3f} ms, overruns {tk['overruns']}",
     ])

@@ -120,7 +120,7 @@ def test_driver_time_gap_cancel_resume_and_brake_pedal(network, tmp_path):
     assert mode(21.0) == Mode.STANDBY and mode(25.0) == Mode.STANDBY  # cancelled
     assert thr.at(np.array([24.0]), "ThrottleActive")[0] == 0  # nothing commanded while off
     assert v[at(25.9)] < v[at(20.0)]  # coasting
-    assert mode(28.0) == Mode.FOLLOW  # resumed
+    assert mode(28.0) in (Mode.CRUISE, Mode.FOLLOW)  # resumed (speed control while the gap exceeds d_desire)
     assert mode(34.0) == Mode.STANDBY  # the brake pedal cancels
     assert not s["collision"]
 

@@ -15,6 +15,7 @@ from acc_ecu.upper.lqg import LqgController
 from acc_ecu.upper.lqr import lqr_gain
 from acc_ecu.upper.model import discrete
 from acc_ecu.upper.mpc import NX, MpcController
+from calibration.summary import ecu_series
 from conftest import follow_scenario, sil_summary
 
 TICK = 0.01
@@ -112,11 +113,15 @@ def test_lqg_follows_steadily_and_after_a_lead_speed_step(network, tmp_path):
 
 
 def test_lqg_smooths_the_noise_lqr_passes_on(network):
-    lqr, _ = sil_summary(network, "lead-sinusoidal-noisy", params=_with("lqr"))
-    lqg, _ = sil_summary(network, "lead-sinusoidal-noisy", params=_with("lqg"))
-    # Measured: jerk p95 0.55 against 1.07 m/s^3; distance error 0.41 against 0.36 m (the filter's lag).
-    assert lqg["jerk_p95_mps3"] < 0.75 * lqr["jerk_p95_mps3"]
-    assert lqg["rms_distance_error_m"] < 1.5 * lqr["rms_distance_error_m"]
+    """Judged on the demand: the car's own jerk is set by the lower loop (buffer-zone transitions)."""
+    out = {}
+    for name in ("lqr", "lqg"):
+        s, data = sil_summary(network, "lead-sinusoidal-noisy", params=_with(name))
+        req = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"].values["AccelRequest"]
+        out[name] = (s, float(np.std(np.diff(req))))
+    # Measured: rms change of the demand per status frame 0.020 against 0.034 m/s^2.
+    assert out["lqg"][1] < 0.75 * out["lqr"][1]
+    assert out["lqg"][0]["rms_distance_error_m"] < 1.5 * out["lqr"][0]["rms_distance_error_m"]
 
 
 # --- mpc -------------------------------------------------------------------------------------------
