@@ -9,6 +9,7 @@ import click
 
 from acc_ecu.params import load_params
 from acc_ecu.upper import REGISTRY
+from calibration import identify as throttle_id
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
@@ -17,6 +18,7 @@ from hilbase import params as hparams
 from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.errors import UserError
 from vehicle_sim import scenario as scenarios
+from vehicle_sim.vehicle import load_vehicle
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -105,6 +107,41 @@ def list_scenarios():
     width = max(map(len, names))
     for name in names:
         click.echo(f"{name:<{width}}  {scenarios.load(name).description}")
+
+
+@main.command("identify")
+@click.option("--speed-kph", type=click.FloatRange(*throttle_id.SPEED_RANGE_KPH), default=throttle_id.DEFAULT_SPEED_KPH,
+              show_default=True, help="Operating speed (10-180 km/h), straight flat road.")
+@click.option("--relay-pct", type=click.FloatRange(0.0, throttle_id.RELAY_MAX_PCT, min_open=True), default=None,
+              help="Relay amplitude d, throttle % either side of the throttle holding the speed (0-50; default: "
+                   "90 % of the room that throttle leaves to closed or full throttle, at most 10 %).")
+@click.option("--vehicle", default=None, help="Built-in vehicle name or vehicle TOML path.")
+@click.option("--tick-ms", type=click.IntRange(*throttle_id.TICK_RANGE_MS), default=10, show_default=True,
+              help="ECU tick (10-20 ms).")
+@click.option("--duration-s", type=click.FloatRange(*throttle_id.DURATION_RANGE_S),
+              default=throttle_id.DEFAULT_DURATION_S, show_default=True,
+              help="Experiment length, the 5 s settle phase and 2 s transient included.")
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
+              help="ECU calibration TOML: its accel_filter_s, throttle map and Ziegler-Nichols factors.")
+@click.option("--no-noise", is_flag=True, help="Sensor noise off (default: on, fixed seed, as the ECU sees it).")
+@click.option("--write", "write_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the [throttle] table to this new file, or with --force set the two values in an "
+                   "existing calibration file, keeping the rest of it.")
+@click.option("--force", is_flag=True, help="With --write: update an existing file.")
+@user_errors
+def identify_command(speed_kph, relay_pct, vehicle, tick_ms, duration_s, params_path, no_noise, write_path, force):
+    """Measure the throttle loop's ultimate gain K_u and period T_u by relay feedback in SIL."""
+    if force and write_path is None:
+        raise UserError("--force goes with --write")
+    params = load_params(params_path, None)
+    car = load_vehicle(vehicle)
+    if write_path is not None:
+        throttle_id.check_write_target(write_path, force)
+    ident = throttle_id.identify(car, params, speed_kph, relay_pct, tick_ms, duration_s, not no_noise)
+    click.echo(throttle_id.report(ident, params.throttle), nl=False)
+    if write_path is not None:
+        throttle_id.write_table(write_path, ident, force)
+        click.echo(f"wrote {write_path}")
 
 
 def entry() -> None:
