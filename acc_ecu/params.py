@@ -14,6 +14,7 @@ from hilbase import params as hparams
 from hilbase.params import param
 
 G_MPS2 = 9.80665
+ROLLING_MIN_SPEED_MPS = 0.05  # below this the car is taken as stopped: no rolling resistance acts
 
 
 @dataclass(frozen=True)
@@ -325,6 +326,22 @@ class VehicleModelParams:
         fade = min(1.0, max(0.0, speed_mps) / self.engine_brake_fade_mps)
         return self.engine_brake_force_n * fade
 
+    def coast_force_n(self, speed_mps: float) -> float:
+        """What slows the car with throttle closed and no brake: drag, rolling resistance (while
+        it rolls) and engine drag. Over the mass, the coast-down (switching) line."""
+        rolling = self.rolling_coeff * self.mass_kg * G_MPS2 if speed_mps > ROLLING_MIN_SPEED_MPS else 0.0
+        return 0.5 * self.air_density_kgpm3 * self.cda_m2 * speed_mps * speed_mps + rolling \
+            + self.engine_brake_n(speed_mps)
+
+    def pedal_span_n(self, speed_mps: float) -> float:
+        """Force the pedal's travel spans: full throttle's, plus the engine drag opening it takes away."""
+        return min(self.drive_force_max_n, self.drive_power_max_w / max(speed_mps, 1.0)) \
+            + self.engine_brake_n(speed_mps)
+
+    def throttle_v(self, pct: float) -> float:
+        """Throttle percent as the pedal sensor's voltage, linear from closed to open."""
+        return self.throttle_v_closed + 0.01 * pct * (self.throttle_v_open - self.throttle_v_closed)
+
 
 @dataclass(frozen=True)
 class ThrottleParams:
@@ -368,6 +385,11 @@ class ThrottleParams:
                                   "throttle rate limit: 8 m/s^3 of drive force at low speed, above what the "
                                   "jerk-limited demand needs at any speed (133 %/s at 30 m/s)")
     accel_filter_s: float = param(0.05, 0.0, 1.0, "s", "time constant of the low-pass on the measured acceleration")
+
+    def zn_ranges(self, ku: float, tu: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """([k_p,min, k_p,max], [k_i,min, k_i,max]) from K_u and T_u with these factors."""
+        return ((self.zn_kp_min * ku, self.zn_kp_max * ku),
+                (ku / (self.zn_ti_max_tu * tu), ku / (self.zn_ti_min_tu * tu)))
 
     def check(self) -> None:
         from hilbase.errors import UserError

@@ -21,6 +21,10 @@ class Mode(enum.IntEnum):
     FAULT = 5
 
 
+# ACC is engaged and in control in these (the driver's pedals and the AEB may still step in).
+ENGAGED_MODES = (Mode.CRUISE, Mode.FOLLOW, Mode.STANDSTILL)
+
+
 class FaultReason(enum.IntEnum):
     """Raw values of ACC_STATUS.FaultReason."""
 

@@ -20,11 +20,9 @@ from acc_ecu.modes import Engagement, step_engagement
 from acc_ecu.params import EcuParams, ModeParams
 from acc_ecu.perception.target import Target, select_target
 from acc_ecu.safety import SafetyState, step_safety
-from acc_ecu.signals import EcuInputs, EcuOutputs, FaultReason, Mode
+from acc_ecu.signals import ENGAGED_MODES, EcuInputs, EcuOutputs, FaultReason, Mode
 from acc_ecu.switching import Situation, SwitchState, step_switch
 from acc_ecu.upper import FollowState
-
-ENGAGED_MODES = (Mode.CRUISE, Mode.FOLLOW, Mode.STANDSTILL)
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,21 +87,22 @@ class AccStack:
         fcw, aeb, safety = step_safety(gap, rel, v, stopped, override, p.safety, self.tick_s, s.safety)
 
         def emergency(mode: Mode, base: StackState) -> tuple[EcuOutputs, StackState]:
-            act, lstate = self.lower.step(-p.safety.aeb_decel_mps2, v, inp.accel_mps2, base.lower, emergency=True)
+            act, lstate = self.lower.step(-p.safety.aeb_decel_mps2, v, inp.accel_mps2, s.lower, emergency=True)
             return out(mode, act, -p.safety.aeb_decel_mps2, fcw, True), dataclasses.replace(
                 base, lower=lstate, safety=safety, a_des_mps2=inp.accel_mps2, held=True)
 
         if not (d.main_switch and eng.engaged):
             mode = Mode.STANDBY if d.main_switch else Mode.OFF
-            idle = StackState(eng, mode, lower=s.lower, safety=safety)
+            base = StackState(eng, mode, safety=safety)
             if aeb:
-                return emergency(mode, idle)
+                return emergency(mode, base)
             act, lstate = self.lower.idle(s.lower)
-            return out(mode, act, fcw=fcw), StackState(eng, mode, lower=lstate, safety=safety)
+            return out(mode, act, fcw=fcw), dataclasses.replace(base, lower=lstate)
 
         # Speed control (CCS) and distance control (ACC), and the CCS/ACC switching between them.
         a_cruise = p.cruise.k_speed_per_s * (eng.set_speed_mps - v)
-        a_prev = s.a_des_mps2 if s.mode in ENGAGED_MODES and not s.safety.aeb else inp.accel_mps2
+        # The jerk limit starts from the car on engaging; after emergency braking a_des_mps2 is the car's too.
+        a_prev = s.a_des_mps2 if s.mode in ENGAGED_MODES else inp.accel_mps2
         switch, ustate, level, tid, a_target = SwitchState(), None, None, None, a_cruise
         if target is not None:
             tid = target.object_id
@@ -123,7 +122,7 @@ class AccStack:
         jerk_step = lim.jerk_max_mps3 * self.tick_s
         a_des = a_prev + min(jerk_step, max(-jerk_step, a_target - a_prev))
         mode = Mode.FOLLOW if switch.distance_control else Mode.CRUISE
-        base = StackState(eng, mode, switch, tid, level, False, ustate, s.lower, a_des, False, safety)
+        base = StackState(eng, mode, switch, tid, level, False, ustate, None, a_des, False, safety)
 
         if aeb:
             return emergency(mode, base)

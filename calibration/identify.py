@@ -69,7 +69,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from acc_ecu.params import G_MPS2, EcuParams, ThrottleParams, VehicleModelParams, load_params
+from acc_ecu.lower.filters import LowPass1
+from acc_ecu.params import EcuParams, ThrottleParams, VehicleModelParams, load_params
 from calibration.sil import lockstep
 from dbc import E2EStatus, Network
 from hilbase.errors import UserError
@@ -122,10 +123,7 @@ def model_throttle_pct(model: VehicleModelParams, speed_mps: float) -> float:
     The pedal blends the engine's drag out as it opens (frac F_max - (1 - frac) F_eng), so holding
     the speed takes frac = (resistance + F_eng) / (F_max + F_eng), as in the ECU's feed-forward.
     """
-    resist = 0.5 * model.air_density_kgpm3 * model.cda_m2 * speed_mps ** 2 + model.rolling_coeff * model.mass_kg * G_MPS2
-    f_max = min(model.drive_force_max_n, model.drive_power_max_w / max(speed_mps, 1.0))
-    f_eng = model.engine_brake_n(speed_mps)
-    return min(100.0, 100.0 * (resist + f_eng) / (f_max + f_eng))
+    return min(100.0, 100.0 * model.coast_force_n(speed_mps) / model.pedal_span_n(speed_mps))
 
 
 def relay_for(u0_pct: float, relay_pct: float | None, speed_kph: float) -> Relay:
@@ -149,10 +147,9 @@ class RelayNode:
                  tick_s: float):
         self.rx, self.tx = network.receiver(), network.transmitter("ACC_ECU")
         self.speed_mps, self.relay_pct, self.tick_s = speed_mps, relay_pct, tick_s
-        self.alpha = tick_s / (params.throttle.accel_filter_s + tick_s)
-        m = params.vehicle_model
-        self.v_closed, self.v_span = m.throttle_v_closed, m.throttle_v_open - m.throttle_v_closed
-        self.u_settle = model_throttle_pct(m, speed_mps)
+        self.accel_lpf = LowPass1(params.throttle.accel_filter_s, tick_s)
+        self.model = params.vehicle_model
+        self.u_settle = model_throttle_pct(self.model, speed_mps)
         self.accel: float | None = None
         self.a_f: float | None = None
         self.relay: Relay | None = None
@@ -169,7 +166,7 @@ class RelayNode:
 
     def tick(self, now_s: float, stamp: float = 0.0) -> list[can.Message]:
         if self.accel is not None:
-            self.a_f = self.accel if self.a_f is None else self.a_f + self.alpha * (self.accel - self.a_f)
+            self.a_f = self.accel_lpf.step(self.accel, self.a_f)
         if now_s < SETTLE_S - 1e-9 or self.a_f is None:
             if self.a_f is not None:
                 self.u_settle = min(100.0, max(0.0, self.u_settle - SETTLE_KI * self.a_f * self.tick_s))
@@ -183,7 +180,7 @@ class RelayNode:
         self.a_f_log.append(self.a_f if self.a_f is not None else 0.0)
         self.u_log.append(u)
         return [self.tx.encode("ACC_THROTTLE", {"ThrottleActive": 1,
-                                                "ThrottleVoltage": self.v_closed + u / 100.0 * self.v_span}, stamp),
+                                                "ThrottleVoltage": self.model.throttle_v(u)}, stamp),
                 self.tx.encode("ACC_BRAKE", {"BrakeActive": 0, "EmergencyBrake": 0, "BrakePressure": 0.0}, stamp)]
 
 
@@ -208,9 +205,7 @@ class Identification:
 
     def zn_ranges(self, throttle: ThrottleParams) -> tuple[tuple[float, float], tuple[float, float]]:
         """([k_p,min, k_p,max] in %/(m/s^2), [k_i,min, k_i,max] in %/(m/s^2)/s) with the calibration's factors."""
-        ku, tu = self.ku_pct_per_mps2, self.tu_s
-        return ((throttle.zn_kp_min * ku, throttle.zn_kp_max * ku),
-                (ku / (throttle.zn_ti_max_tu * tu), ku / (throttle.zn_ti_min_tu * tu)))
+        return throttle.zn_ranges(self.ku_pct_per_mps2, self.tu_s)
 
 
 @dataclass(frozen=True)

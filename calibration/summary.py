@@ -17,11 +17,9 @@ from typing import Iterable
 import can
 import numpy as np
 
-from acc_ecu.signals import FaultReason, Mode
+from acc_ecu.signals import ENGAGED_MODES, FaultReason, Mode
 from calibration import iso15622
 from dbc import E2EStatus, Network
-
-AUTOMATIC_MODES = (Mode.CRUISE, Mode.FOLLOW, Mode.STANDSTILL)
 
 @dataclass
 class Series:
@@ -141,8 +139,8 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
 
     overlap, switches = actuator_switches(thr, brk, 0.5e-3 * tick["period_nominal_ms"])
     mode = status.at(t, "Mode", before=-1)
-    aeb = brk.at(t, "EmergencyBrake", before=0.0) > 0.5 if brk.t_s.size else np.zeros(t.shape, bool)
-    iso = iso15622.check(t, v, a, gap, lead_v, np.isin(mode, AUTOMATIC_MODES), mode == Mode.FOLLOW, aeb)
+    aeb = brk.at(t, "EmergencyBrake", before=0.0) > 0.5
+    iso = iso15622.check(t, v, a, gap, lead_v, np.isin(mode, ENGAGED_MODES), mode == Mode.FOLLOW, aeb)
 
     return {
         "scenario": scenario,

@@ -17,9 +17,7 @@ from acc_ecu.lower import Actuation
 from acc_ecu.lower.brake import BrakeController, BrakeState
 from acc_ecu.lower.filters import LowPass1, LowPass2, LowPass2State
 from acc_ecu.lower.throttle import ThrottleController, ThrottleState
-from acc_ecu.params import G_MPS2, EcuParams
-
-_ROLLING_MIN_SPEED_MPS = 0.05  # below this the car is taken as stopped: no rolling resistance acts
+from acc_ecu.params import EcuParams
 
 
 class AccelState(NamedTuple):
@@ -35,13 +33,12 @@ class AccelerationController:
     def __init__(self, params: EcuParams, tick_s: float):
         self.params, self.tick_s = params, tick_s
         tp, vm = params.throttle, params.vehicle_model
+        self._vm = vm
         self.a_des_lpf = LowPass2(tp.lpf_wn_rad_s, tp.lpf_zeta, tick_s)
         self.accel_lpf = LowPass1(tp.accel_filter_s, tick_s)
         self.throttle = ThrottleController(params, tick_s)
         self.brake = BrakeController(params, tick_s)
         self._h = params.switching.buffer_mps2
-        self._drag = 0.5 * vm.air_density_kgpm3 * vm.cda_m2 / vm.mass_kg
-        self._rolling = vm.rolling_coeff * G_MPS2
         self._v_closed = vm.throttle_v_closed
 
     def initial_state(self) -> AccelState:
@@ -49,9 +46,7 @@ class AccelerationController:
 
     def coast_decel_mps2(self, speed_mps: float) -> float:
         """The switching line: -(drag + rolling resistance + engine drag) / m of the ECU's model (negative)."""
-        vm = self.params.vehicle_model
-        return -(self._drag * speed_mps * speed_mps + (self._rolling if speed_mps > _ROLLING_MIN_SPEED_MPS else 0.0)
-                 + vm.engine_brake_n(speed_mps) / vm.mass_kg)
+        return -self._vm.coast_force_n(speed_mps) / self._vm.mass_kg
 
     def step(self, a_des_mps2: float, speed_mps: float, accel_mps2: float, s: AccelState,
              emergency: bool = False) -> tuple[Actuation, AccelState]:
@@ -64,7 +59,7 @@ class AccelerationController:
         a_des, lpf = self.a_des_lpf.step(a_des_mps2, lpf)
         if a_des > coast + self._h:
             pct, throttle = self.throttle.step(a_des, accel, speed_mps, coast, s.throttle)
-            return Actuation(self.throttle.volts(pct), True, 0.0, False), AccelState(lpf, accel, throttle)
+            return Actuation(self._vm.throttle_v(pct), True, 0.0, False), AccelState(lpf, accel, throttle)
         if a_des < coast - self._h:
             bar, brake = self.brake.step(a_des, accel, speed_mps, coast, s.brake)
             return self._braking(bar), AccelState(lpf, accel, brake=brake)

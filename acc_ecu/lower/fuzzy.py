@@ -77,9 +77,7 @@ class FuzzyGainScheduler:
     """
 
     def __init__(self, p: ThrottleParams):
-        ku, tu = p.ku_pct_per_mps2, p.tu_s
-        self.kp_min, self.kp_max = p.zn_kp_min * ku, p.zn_kp_max * ku
-        self.ki_min, self.ki_max = ku / (p.zn_ti_max_tu * tu), ku / (p.zn_ti_min_tu * tu)
+        (self.kp_min, self.kp_max), (self.ki_min, self.ki_max) = p.zn_ranges(p.ku_pct_per_mps2, p.tu_s)
         self._p = p
 
     def gains(self, e_mps2: float, de_mps3: float) -> tuple[float, float]:

@@ -40,15 +40,11 @@ class ThrottleController:
         self.p, self.vm, self.tick_s = params.throttle, params.vehicle_model, tick_s
         self.fuzzy = FuzzyGainScheduler(params.throttle)
         self.reference = DelayLag(self.vm.powertrain_delay_s, self.vm.powertrain_lag_s, tick_s)
-        self._v_span = self.vm.throttle_v_open - self.vm.throttle_v_closed
 
     def feedforward_pct(self, a_des_mps2: float, speed_mps: float, coast_mps2: float) -> float:
-        """The model's throttle for a_des: the force beyond coasting over the force the pedal's travel spans
-        (full throttle's, plus the engine drag that opening the throttle takes away)."""
+        """The model's throttle for a_des: the force beyond coasting over the force the pedal spans."""
         vm = self.vm
-        f_max = min(vm.drive_force_max_n, vm.drive_power_max_w / max(speed_mps, 1.0))
-        span = f_max + vm.engine_brake_n(speed_mps)
-        return self.p.feedforward * 100.0 * vm.mass_kg * (a_des_mps2 - coast_mps2) / span
+        return self.p.feedforward * 100.0 * vm.mass_kg * (a_des_mps2 - coast_mps2) / vm.pedal_span_n(speed_mps)
 
     def step(self, a_des_mps2: float, accel_mps2: float, speed_mps: float, coast_mps2: float,
              s: ThrottleState) -> tuple[float, ThrottleState]:
@@ -66,6 +62,3 @@ class ThrottleController:
             integral = s.integral_pct
         return pct, ThrottleState(integral, pct, e, ref)
 
-    def volts(self, pct: float) -> float:
-        """Throttle percent as the pedal sensor's voltage, linear from closed to open."""
-        return self.vm.throttle_v_closed + 0.01 * pct * self._v_span
