@@ -243,6 +243,24 @@ class SwitchingParams:
 
 
 @dataclass(frozen=True)
+class ApproachParams:
+    """Closing in on a slower lead from far away (ours; the report's designs are linear about the desired gap)."""
+
+    decel_mps2: float = param(1.5, 0.3, 2.4, "m/s^2",
+                              "the constant deceleration a far approach is planned with: closing speed is kept "
+                              "below sqrt(2 decel room) + closing_margin; below the -0.25 g comfort limit so that "
+                              "there is room for a lead that slows down meanwhile")
+    closing_margin_mps: float = param(1.0, 0.0, 5.0, "m/s",
+                                      "closing speed still allowed on reaching the final gap, left to the distance "
+                                      "controller; keeps the approach out of steady following")
+    gain_per_s: float = param(1.0, 0.1, 5.0, "1/s", "how fast a closing speed above the allowed one is braked off")
+    min_room_m: float = param(1.0, 0.1, 10.0, "m", "the room to d_desire is taken as at least this")
+    fade_m: float = param(5.0, 0.1, 50.0, "m",
+                          "the bound fades out over this last room before d_desire, where the distance "
+                          "controllers act on their own")
+
+
+@dataclass(frozen=True)
 class ModeParams:
     """Driver override, stop & go and fault handover."""
 
@@ -272,8 +290,10 @@ class LimitParams:
     a_max_mps2: float = param(0.25 * G_MPS2, 0.1, 0.5 * G_MPS2, "m/s^2", "largest desired acceleration")
     a_min_mps2: float = param(-0.25 * G_MPS2, -0.35 * G_MPS2, -0.1, "m/s^2",
                               "largest desired deceleration (ISO 15622 allows 3.5 m/s^2 averaged at speed)")
-    jerk_max_mps3: float = param(2.5, 0.5, 5.0, "m/s^3",
-                                 "rate limit on the desired acceleration (ISO 15622: 2.5 m/s^3 at high speed)")
+    jerk_max_mps3: float = param(2.0, 0.5, 5.0, "m/s^3",
+                                 "rate limit on the desired acceleration: ISO 15622's 2.5 m/s^3 at high speed "
+                                 "less what the lower loop adds catching up after the buffer zone (2.5 on the "
+                                 "demand gave 2.6-3.1 m/s^3 on the car)")
 
 
 @dataclass(frozen=True)
@@ -402,15 +422,19 @@ class BrakeParams:
     """Incremental PID on brake pressure, eqs. 74-75 [report: Brake Controller]; the report gives no gains.
 
     Ours, tuned in closed loop on vehicle_sim with the feed-forward (16 bar per m/s^2 on the
-    default model): a -2 m/s^2 step reaches 90 % in 0.35 s, 4 % over (the model's 7 % mass
-    error), 0.2 bar rms of pressure noise; a 3 % grade is trimmed out in 0.55 s.
+    default model): a -2 m/s^2 step reaches 90 % in 0.70 s under the 40 bar/s rate limit (0.37 s
+    with 150 bar/s), 6 % over (the model's 7 % mass error), 0.2 bar rms of pressure noise; a 3 %
+    grade is trimmed out in 0.55 s. ACC's demand, jerk-limited to 2 m/s^3, never steps.
     """
 
     kp_bar_per_mps2: float = param(15.0, 0.0, 200.0, "bar/(m/s^2)", "K_p")
     ti_s: float = param(0.3, 0.01, 100.0, "s", "integral time T_i")
     td_s: float = param(0.0, 0.0, 10.0, "s", "derivative time T_d")
     feedforward: float = param(1.0, 0.0, 1.5, "-", "share of the vehicle model's pressure for a_des added")
-    rate_bar_per_s: float = param(150.0, 1.0, 2000.0, "bar/s", "pressure rate limit in comfort braking")
+    rate_bar_per_s: float = param(40.0, 1.0, 2000.0, "bar/s",
+                                  "pressure rate limit in comfort braking: about 2.5 m/s^3 on the default car, so "
+                                  "that the brake, coming in after the buffer zone h behind the demand, does not "
+                                  "jerk the car (150 bar/s: a 0.5 m/s^2 step in 0.1 s); the AEB is not limited")
     pressure_max_bar: float = param(80.0, 10.0, 200.0, "bar", "largest pressure comfort ACC may request")
 
 
@@ -449,6 +473,7 @@ class EcuParams:
     robust: RobustParams = field(default_factory=RobustParams)
     cruise: CruiseParams = field(default_factory=CruiseParams)
     switching: SwitchingParams = field(default_factory=SwitchingParams)
+    approach: ApproachParams = field(default_factory=ApproachParams)
     modes: ModeParams = field(default_factory=ModeParams)
     limits: LimitParams = field(default_factory=LimitParams)
     safety: SafetyParams = field(default_factory=SafetyParams)

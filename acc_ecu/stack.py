@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from acc_ecu.approach import bound_approach
 from acc_ecu.designs import Designs
 from acc_ecu.lower import Actuation, LowerController
 from acc_ecu.lower.accel import AccelerationController
@@ -103,6 +104,7 @@ class AccStack:
         a_cruise = p.cruise.k_speed_per_s * (eng.set_speed_mps - v)
         # The jerk limit starts from the car on engaging; after emergency braking a_des_mps2 is the car's too.
         a_prev = s.a_des_mps2 if s.mode in ENGAGED_MODES else inp.accel_mps2
+        lim = p.limits
         switch, ustate, level, tid, a_target = SwitchState(), None, None, None, a_cruise
         if target is not None:
             tid = target.object_id
@@ -112,12 +114,16 @@ class AccStack:
             same_target = s.target_id == tid
             ustate = s.upper if same_target and s.design_level == level else ctrl.initial_state()
             a_follow, ustate = ctrl.step(x, ustate)
+            a_follow = bound_approach(a_follow, target.gap_m, target.rel_speed_mps, desired_gap, a_prev,
+                                      lim.jerk_max_mps3, p.approach)
             prev_switch = s.switch if same_target else SwitchState(s.switch.distance_control)
-            switch = step_switch(Situation(target.gap_m, desired_gap, target.rel_speed_mps, a_follow, a_cruise),
+            switch = step_switch(Situation(target.gap_m, desired_gap, target.rel_speed_mps, a_follow, a_cruise,
+                                           stopped),
                                  p.switching, prev_switch)
             if switch.distance_control:
                 a_target = min(a_follow, a_cruise, self._stop_demand(target, v))  # never above the set speed
-        lim = p.limits
+            elif switch.lead_pulls_away:
+                a_target = min(a_cruise, 0.0)  # hold speed while the faster lead opens the gap
         a_target = min(lim.a_max_mps2, max(lim.a_min_mps2, a_target))
         jerk_step = lim.jerk_max_mps3 * self.tick_s
         a_des = a_prev + min(jerk_step, max(-jerk_step, a_target - a_prev))

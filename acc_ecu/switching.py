@@ -12,13 +12,25 @@ does not chatter at the desired gap:
   is faster.
 
 Two guards are ours. The approach criterion starts distance control before the gap
-is down to d_desire when the distance controller already asks for less than speed
-control (closing in from far away, where waiting for d_desire would mean braking
-hard past it, or a lead accelerating more gently than speed control would). And
+is down to d_desire when distance control (with its approach bound, approach.py) asks
+for approach_margin less than speed control: closing in from far, waiting for d_desire
+would mean braking hard past it, and behind a lead that accelerates more gently than
+speed control would, speed control would overshoot the gap. (A design that limits its
+own jerk, mpc, asks for less than speed control on engaging far behind a lead only
+because it ramps up: it takes over at once and hands back within about 2.5 s, two
+switches with the same demand as speed control's.) And
 the velocity criterion acts once per close encounter: distance control entered
 inside d_desire is not handed back by it again until the gap has recovered to
 d_desire (or the target changed); otherwise a lead slightly faster than ego,
 followed too closely, would make the two controllers take turns.
+
+While the velocity criterion holds speed control inside the gap distance control wants,
+speed control does not accelerate (the stack caps it at 0): the report calls
+accelerating safe there, but on a cut-in 3 m/s faster, 8 m ahead, speed control
+accelerated at up to 1.9 m/s^2 toward the set speed and distance control then had to
+brake at 1.9 m/s^2 to open the gap. Holding speed lets the lead open the gap, and
+distance control takes over without a jump when its demand comes up through 0; the
+report's vehicle test shows the acceleration "around 0" in this scenario.
 """
 
 from __future__ import annotations
@@ -32,6 +44,7 @@ from acc_ecu.params import SwitchingParams
 class SwitchState:
     distance_control: bool = False
     velocity_armed: bool = True
+    lead_pulls_away: bool = False  # speed control by the velocity criterion, inside the gap distance control wants
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,18 +54,17 @@ class Situation:
     rel_speed_mps: float  # lead minus ego: positive when the lead pulls away
     a_follow_mps2: float  # what distance control asks for
     a_cruise_mps2: float  # what speed control asks for
+    stopped: bool = False  # a stopped car cannot be slowed down: no velocity criterion
 
 
 def step_switch(x: Situation, p: SwitchingParams, s: SwitchState) -> SwitchState:
     armed = s.velocity_armed or x.gap_m >= x.desired_gap_m
-    lead_pulls_away = armed and x.rel_speed_mps > p.lead_faster_mps and x.a_follow_mps2 < 0.0
+    lead_pulls_away = armed and not x.stopped and x.rel_speed_mps > p.lead_faster_mps and x.a_follow_mps2 < 0.0
+    if lead_pulls_away:
+        return SwitchState(False, True, True)
     if s.distance_control:
-        if lead_pulls_away:
-            return SwitchState(False, True)
         leave = x.gap_m > p.t_safety * x.desired_gap_m and x.a_follow_mps2 >= x.a_cruise_mps2
         return SwitchState(not leave, armed)
-    if lead_pulls_away:
-        return SwitchState(False, True)
     if x.gap_m < x.desired_gap_m:
         return SwitchState(True, False)
     return SwitchState(x.a_follow_mps2 < x.a_cruise_mps2 - p.approach_margin_mps2, armed)

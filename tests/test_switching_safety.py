@@ -48,6 +48,7 @@ def test_velocity_criterion_hands_back_once_while_the_lead_pulls_away():
     pulls_away = _sit(D_DES * 0.8, rel=SW.lead_faster_mps + 0.5, a_follow=-0.4, a_cruise=1.0)
     s = step_switch(pulls_away, SW, following)
     assert not s.distance_control  # the lead is faster: speed control is safe even inside L_desire
+    assert step_switch(dataclasses.replace(pulls_away, stopped=True), SW, following).distance_control  # at a stop
     assert not step_switch(pulls_away, SW, s).distance_control  # and speed control keeps it meanwhile
     # Ego caught up: distance control again, and the velocity criterion is spent for this encounter ...
     s = step_switch(_sit(D_DES * 0.8, rel=0.2, a_follow=-0.4, a_cruise=1.0), SW, s)
@@ -69,6 +70,19 @@ def test_steady_following_with_noise_never_chatters(samples):
         switches += nxt.distance_control != s.distance_control
         s = nxt
     assert switches <= 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.3, 4.0), st.floats(-10.0, 10.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.booleans(),
+       st.booleans(), st.booleans())
+def test_a_situation_that_stays_gives_a_decision_that_stays(gap_frac, rel, a_follow, a_cruise, stopped, dist, armed):
+    """Hysteresis everywhere: whatever the start, the same situation settles after one change at most."""
+    x = dataclasses.replace(_sit(D_DES * gap_frac, rel, a_follow, a_cruise), stopped=stopped)
+    states = [SwitchState(dist, armed)]
+    for _ in range(4):
+        states.append(step_switch(x, SW, states[-1]))
+    flips = sum(a.distance_control != b.distance_control for a, b in zip(states[1:], states[2:]))
+    assert flips == 0
 
 
 SAFE = SafetyParams()

@@ -1,0 +1,118 @@
+"""The approach bound: its shape, and closing in from 150 m with every upper design in SIL."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from acc_ecu.approach import bound_approach
+from acc_ecu.params import ApproachParams, EcuParams
+from acc_ecu.upper import REGISTRY
+from conftest import sil_summary
+from vehicle_sim import scenario as scenarios
+
+AP = ApproachParams()
+D_DES, JERK = 35.0, EcuParams().limits.jerk_max_mps3
+
+
+def approach_demand(gap: float, rel: float, d_des: float, a_prev: float, jerk: float, p: ApproachParams) -> float:
+    """The bound alone: what it leaves of a demand far above it."""
+    return bound_approach(100.0, gap, rel, d_des, a_prev, jerk, p)
+
+
+def bound(gap: float, rel: float, a_prev: float = -AP.decel_mps2) -> float:
+    return approach_demand(gap, rel, D_DES, a_prev, JERK, AP)
+
+
+def test_no_bound_unless_closing_faster_than_the_margin_beyond_the_gap():
+    assert bound(30.0, +2.0) == 100.0  # the lead pulls away
+    assert bound(D_DES + 20.0, -0.5) == 100.0  # closing slowly
+    assert bound(D_DES, -3.0) == 100.0  # at the gap and inside it the distance controller acts alone
+    assert bound(D_DES - 3.0, -5.0) == 100.0
+
+
+@pytest.mark.parametrize("frac", [0.1, 0.5, 0.9])
+def test_the_bound_fades_in_over_the_last_metres_before_the_gap(frac):
+    room, a_follow = frac * AP.fade_m, 0.5
+    unfaded = bound_approach(a_follow, D_DES + room, -6.0, D_DES, 0.0, JERK, dataclasses.replace(AP, fade_m=0.1))
+    assert unfaded < a_follow - 1.0
+    faded = bound_approach(a_follow, D_DES + room, -6.0, D_DES, 0.0, JERK, AP)
+    assert faded == pytest.approx(a_follow + frac * (unfaded - a_follow))
+
+
+@pytest.mark.parametrize("room", [5.0, 40.0, 120.0])
+def test_on_the_planned_parabola_it_brakes_at_the_planned_deceleration(room):
+    closing = math.sqrt(2.0 * AP.decel_mps2 * room) + AP.closing_margin_mps
+    assert bound(D_DES + room, -closing) == pytest.approx(-AP.decel_mps2, abs=1e-9)
+
+
+def test_far_away_and_closing_slowly_it_does_not_bind():
+    assert bound(150.0, -6.0, a_prev=2.0) > 5.0  # well inside the parabola
+
+
+def test_still_accelerating_it_starts_braking_earlier():
+    """Swinging the demand from +1 to -a_app under the jerk limit adds closing speed: the plan leaves room."""
+    closing = math.sqrt(2.0 * AP.decel_mps2 * 40.0) + AP.closing_margin_mps
+    on_parabola = bound(D_DES + 40.0, -closing)
+    assert bound(D_DES + 40.0, -closing, a_prev=1.0) < on_parabola - 1.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.0, 200.0), st.floats(-30.0, -1.01), st.floats(5.0, 60.0), st.floats(-2.5, 2.5))
+def test_continuous_where_it_binds(gap, rel, d_des, a_prev):
+    """No jumps, in particular not at d_desire, where the bound fades out: chatter would follow."""
+    a = approach_demand(gap, rel, d_des, a_prev, JERK, AP)
+    for g, r, d, ap in ((gap + 1e-4, rel, d_des, a_prev), (gap, rel - 1e-4, d_des, a_prev),
+                        (gap, rel, d_des + 1e-4, a_prev), (gap, rel, d_des, a_prev + 1e-4)):
+        assert abs(approach_demand(g, r, d, ap, JERK, AP) - a) < 0.05  # steep only where sqrt(2 a_app room) is
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(1.0, 200.0), st.floats(-30.0, -1.01), st.floats(5.0, 60.0), st.floats(-2.5, 2.5))
+def test_closing_faster_or_closer_never_allows_more(gap, rel, d_des, a_prev):
+    """Beyond the fade, where the bound is whole."""
+    gap += d_des + AP.fade_m + 0.5
+    a = approach_demand(gap, rel, d_des, a_prev, JERK, AP)
+    assert approach_demand(gap, rel - 0.5, d_des, a_prev, JERK, AP) <= a + 1e-9
+    assert approach_demand(gap - 0.5, rel, d_des, a_prev, JERK, AP) <= a + 1e-9
+
+
+APPROACH = """
+name = "approach-150m"
+duration_s = 40.0
+[ego]
+initial_speed_mps = 20.0
+set_speed_mps = 30.0
+time_gap_s = 1.5
+engaged = true
+[[targets]]
+initial_gap_m = 150.0
+lane = 0
+speed_t_s = [0.0]
+speed_mps = [14.0]
+[sensors]
+noise = true
+seed = 11
+"""
+
+
+@pytest.mark.parametrize("controller", list(REGISTRY))
+def test_closing_in_from_150m_on_a_slower_lead_settles_without_undershoot(network, tmp_path, controller):
+    """Ego accelerates toward its set speed, then brakes at the comfort limit at most and stops closing at the gap.
+
+    Measured without the approach bound: gap down to 24 m (lqr) and to 8 m with the AEB firing (mpc,
+    robust); with it, 25.6-26.0 m against 26.0 m desired, one mode switch, no FCW, for every design.
+    """
+    path = tmp_path / "approach.toml"
+    path.write_text(APPROACH)
+    s, _ = sil_summary(network, scenarios.load(path), EcuParams(controller=controller))
+    assert not s["collision"] and s["fcw_count"] == 0 and s["aeb_count"] == 0
+    assert s["min_gap_m"] > 0.95 * (1.5 * 14.0 + EcuParams().spacing.d0_m)
+    # mpc ramps up under its own jerk limit on engaging, which the approach criterion reads as asking for
+    # less than speed control: FOLLOW for its first 2.4 s, two switches more with the same demand.
+    assert s["mode_switches"] == (3 if controller == "mpc" else 1)
+    assert s["iso15622"]["decel_ok"] and s["iso15622"]["jerk_ok"]
