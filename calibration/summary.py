@@ -79,14 +79,24 @@ def _finite_or_none(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def mode_switches(status: Series) -> int:
-    if status.t_s.size == 0:
-        return 0
+def _after_start_up(status: Series) -> np.ndarray:
+    """ACC_STATUS.Mode from the end of the ECU's start-up wait for its inputs."""
     mode, reason = status.values["Mode"], status.values["FaultReason"]
     booting = (mode == Mode.FAULT) & (reason == FaultReason.INPUT_MISSING)
     first = int(np.argmax(~booting)) if (~booting).any() else mode.size
-    m = mode[first:]
+    return mode[first:]
+
+
+def mode_switches(status: Series) -> int:
+    if status.t_s.size == 0:
+        return 0
+    m = _after_start_up(status)
     return int(np.count_nonzero(m[1:] != m[:-1]))
+
+
+def fault_count(status: Series) -> int:
+    """FAULTs begun after start-up: an input lost, stale or failing its E2E check."""
+    return 0 if status.t_s.size == 0 else rising_edges(_after_start_up(status) == Mode.FAULT)
 
 
 def rising_edges(x: np.ndarray) -> int:
@@ -161,6 +171,7 @@ def summarize(scenario: str, controller: str, truth: dict[str, np.ndarray], meta
         "actuator_switches": switches,
         "fcw_count": rising_edges(status.values.get("FCW", np.zeros(0))),
         "aeb_count": rising_edges(brk.values.get("EmergencyBrake", np.zeros(0))),
+        "fault_count": fault_count(status),
         "iso15622": iso,
         "final_speed_mps": float(v[-1]),
         "frames_logged": frames_logged,

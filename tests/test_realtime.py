@@ -74,6 +74,9 @@ def test_realtime_run_writes_a_readable_decodable_trace(realtime_run):
 
 def test_realtime_agrees_with_sil(network, realtime_run):
     sc_path, out, rt = realtime_run
+    # A fault cancels ACC, and the rest of the run cannot agree; it means the host starved a process
+    # for more than 3 cycles (30 ms for VEHICLE_STATE), which the jitter figures then show.
+    assert rt["fault_count"] == 0, f"real-time run faulted: host too loaded? tick {rt['tick']}"
     sil, data = sil_summary(network, scenarios.load(sc_path))
     from vehicle_sim.truth import load
     truth, _ = load(out / "truth.npz")

@@ -9,7 +9,8 @@ import pytest
 
 from acc_ecu.params import EcuParams
 from acc_ecu.signals import Mode
-from calibration.summary import ecu_series, following_errors
+from acc_ecu.signals import FaultReason
+from calibration.summary import Series, ecu_series, fault_count, following_errors
 from conftest import sil_summary
 from vehicle_sim import scenario as scenarios
 
@@ -26,8 +27,16 @@ def test_every_table3_scenario_is_safe_clean_and_within_iso15622(network, name):
     assert s["mode_switches"] <= 3, s["mode_switches"]
     iso = s["iso15622"]
     assert iso["decel_ok"] and iso["jerk_ok"] and iso["time_gap_ok"], iso
+    assert s["fault_count"] == 0
     if name != "lead-brakes-hard-72kph":
         assert s["aeb_count"] == 0 and s["fcw_count"] == 0, name  # comfort ACC copes without the safety layer
+
+
+def test_fault_count_counts_faults_after_the_start_up_wait():
+    F, C, M, S, N = Mode.FAULT, Mode.CRUISE, FaultReason.INPUT_MISSING, FaultReason.INPUT_STALE, FaultReason.NONE
+    mode = np.array([F, F, C, C, F, F, C, F, C])
+    reason = np.array([M, M, N, N, S, S, N, M, N])
+    assert fault_count(Series(np.arange(mode.size) * 0.01, {"Mode": mode, "FaultReason": reason})) == 2
 
 
 def test_cut_in_at_40kph_while_cruising_at_30kph_settles_as_in_the_vehicle_test(network):
