@@ -86,7 +86,7 @@ def test_pid_settles_to_the_desired_gap_without_winding_up(network, offset_runs)
 
 def test_pid_bounds_the_distance_error_after_a_lead_speed_step(network, lead_step_runs):
     s, data, t, err, _ = lead_step_runs["pid"]
-    assert np.max(np.abs(err)) < 1.0  # measured 0.27 m (lqr 0.68 m)
+    assert np.max(np.abs(err)) < 1.0  # measured 0.88 m (lqr 1.12 m): the 2 m/s^3 jerk limit, 40 bar/s
     assert np.max(np.abs(err[t > 30.0])) < 0.3  # measured 0.05 m
     assert s["min_accel_mps2"] >= -LIMIT - 0.3  # measured -1.94
     assert s["mode_switches"] == 0 and not s["collision"]
@@ -157,11 +157,11 @@ def test_robust_follows_in_sil_but_answers_the_lead_much_later_than_lqr(network,
         s, _, t, err, _ = runs["robust"]
         assert not s["collision"] and s["actuator_overlap_ticks"] == 0
         assert np.max(np.abs(err[t > 30.0])) < 0.3  # measured 0.01 m, 0.04 m
-    # Closing a 12.5 m offset is a reference step: to within 0.5 m robust 4.5 s, lqr 7.1 s.
-    settle = {c: settling_s(t, err, 0.5) for c, (_, _, t, err, _) in offset_runs.items()}
-    assert settle["robust"] < settle["lqr"] - 1.0
-    # The lead braking is what ACC faces: robust 3.6 m too close at worst, lqr 0.68 m;
-    # back within 0.5 m after 11.0 s, lqr 8.4 s.
+    # Closing a 12.5 m offset is a reference step, which robust answers faster on the model (test above).
+    # In SIL the car's limits decide it: since the 2 m/s^3 demand jerk limit and the approach bound, robust
+    # takes 9.3 s to within 0.5 m and lqr 5.5 s (4.5 s and 7.1 s with 2.5 m/s^3 and no bound), so the SIL
+    # ranking is not asserted. The lead braking is what ACC faces: robust 4.2 m too close at worst, lqr
+    # 1.1 m; and it gets back within 0.5 m later.
     peak = {c: np.max(np.abs(err)) for c, (_, _, t, err, _) in lead_step_runs.items()}
     settle = {c: settling_s(t, err, 0.5) for c, (_, _, t, err, _) in lead_step_runs.items()}
     assert peak["robust"] > 3.0 * peak["lqr"]
