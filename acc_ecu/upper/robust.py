@@ -40,7 +40,7 @@ too much time to converge"). Measured on the ZOH model (tests/test_upper_pid_rob
   a 1 m/s lead speed step peaks at 1.0 m of distance error (lqr 0.28 m) and settles
   to 5 % in 6.2 s (lqr 4.4 s). In SIL the lead's 2.5 m/s^2 braking of
   tests/test_upper_pid_robust.py leaves 3.6 m of error (lqr 0.7 m), and the
-  sinusoidal lead 1.66 m RMS (lqr 0.36 m): too slow where it matters, as the report found.
+  sinusoidal lead 1.70 m RMS (lqr 0.54 m): too slow where it matters, as the report found.
 """
 
 from __future__ import annotations
