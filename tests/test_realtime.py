@@ -72,18 +72,37 @@ def test_realtime_run_writes_a_readable_decodable_trace(realtime_run):
     assert summary["tick"]["ticks"] > 700
 
 
+def _mode_timeline(blf) -> list[tuple[float, str, str]]:
+    """(t, mode, fault reason) at every change of ACC_STATUS, for failure messages: what the ECU did."""
+    from acc_ecu.signals import FaultReason, Mode
+    db = cantools.database.load_file(DEFAULT_DBC)
+    status = db.get_message_by_name("ACC_STATUS")
+    out, prev, t0 = [], None, None
+    with can.LogReader(str(blf)) as reader:
+        for f in reader:
+            t0 = f.timestamp if t0 is None else t0
+            if f.arbitration_id == status.frame_id:
+                d = db.decode_message(f.arbitration_id, f.data, decode_choices=False)
+                now = (Mode(d["Mode"]).name, FaultReason(d["FaultReason"]).name)
+                if now != prev:
+                    out.append((round(f.timestamp - t0, 3), *now))
+                    prev = now
+    return out
+
+
 def test_realtime_agrees_with_sil(network, realtime_run):
     sc_path, out, rt = realtime_run
     # A fault cancels ACC, and the rest of the run cannot agree; it means the host starved a process
     # for more than 3 cycles (30 ms for VEHICLE_STATE), which the jitter figures then show.
-    assert rt["fault_count"] == 0, f"real-time run faulted: host too loaded? tick {rt['tick']}"
+    timeline = _mode_timeline(out / "trace.blf")
+    assert rt["fault_count"] == 0, f"real-time run faulted: host too loaded? {timeline}, tick {rt['tick']}"
     sil, data = sil_summary(network, scenarios.load(sc_path))
     from vehicle_sim.truth import load
     truth, _ = load(out / "truth.npz")
     t = data.truth["t_s"]
     v_rt = np.interp(t, truth["t_s"], truth["ego_speed_mps"])
     g_rt = np.interp(t, truth["t_s"], np.where(np.isfinite(truth["gap_m"]), truth["gap_m"], np.nan))
-    assert np.max(np.abs(v_rt - data.truth["ego_speed_mps"])) < 0.15
+    assert np.max(np.abs(v_rt - data.truth["ego_speed_mps"])) < 0.15, timeline
     in_lane = np.isfinite(data.truth["gap_m"])
     assert np.array_equal(np.isfinite(g_rt[1:-1]), in_lane[1:-1])  # the lead leaves at the same time
     assert np.max(np.abs(g_rt - data.truth["gap_m"])[in_lane]) < 0.4
