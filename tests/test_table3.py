@@ -40,9 +40,19 @@ def test_fault_count_counts_faults_after_the_start_up_wait():
 
 
 def test_cut_in_at_40kph_while_cruising_at_30kph_settles_as_in_the_vehicle_test(network):
-    """The report's vehicle test: distance error within about 0.8 m, relative speed 0-2 m/s, no overlap."""
+    """The report's vehicle test: distance error within about 0.8 m, relative speed 0-2 m/s, acceleration
+    around 0, no overlap.
+
+    The lead appears 8-11 m ahead, 2.8 m/s faster, while ego accelerates toward its 50 km/h set speed:
+    speed control holds speed while the lead opens the gap, so there is no braking at all (measured:
+    -0.45 m/s^2 at worst, coasting). Accelerating toward the set speed instead, distance control had
+    to brake at 1.9 m/s^2 to open the gap again.
+    """
     s, data = sil_summary(network, "cut-in-30kph-lead-40kph")
-    status = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])["ACC_STATUS"]
+    ser = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
+    status = ser["ACC_STATUS"]
+    assert not (ser["ACC_BRAKE"].values["BrakeActive"] > 0.5).any()
+    assert s["min_accel_mps2"] > -0.6
     d_err, v_rel = following_errors(data.truth, status)
     t = data.truth["t_s"]
     settled = t > 10.0
