@@ -128,8 +128,8 @@ seed = 11
 def test_mode_switches_do_not_grow_with_time(network, tmp_path, gap, lead):
     """Steady following, and an approach from 150 m: the count after 120 s equals the count after 60 s.
 
-    Measured: 0 in steady following; 3 on the approach (entry, then the velocity criterion once, as
-    the linear design brakes late from far and undershoots the gap while the lead speeds up again).
+    Measured: 0 in steady following; 1 on the approach (the entry; with the approach bound the gap
+    no longer undershoots, which took the velocity criterion once more and made 3).
     """
     counts = []
     for duration in (60.0, 120.0):
@@ -138,4 +138,4 @@ def test_mode_switches_do_not_grow_with_time(network, tmp_path, gap, lead):
         s, _ = sil_summary(network, scenarios.load(p))
         assert not s["collision"] and s["actuator_overlap_ticks"] == 0
         counts.append(s["mode_switches"])
-    assert counts[0] == counts[1] <= 3, counts
+    assert counts[0] == counts[1] <= 2, counts
