@@ -118,7 +118,7 @@ class AccStack:
                                       lim.jerk_max_mps3, p.approach)
             prev_switch = s.switch if same_target else SwitchState(s.switch.distance_control)
             switch = step_switch(Situation(target.gap_m, desired_gap, target.rel_speed_mps, a_follow, a_cruise,
-                                           stopped),
+                                           a_prev, stopped),
                                  p.switching, prev_switch)
             if switch.distance_control:
                 a_target = min(a_follow, a_cruise, self._stop_demand(target, v))  # never above the set speed

@@ -15,10 +15,11 @@ Two guards are ours. The approach criterion starts distance control before the g
 is down to d_desire when distance control (with its approach bound, approach.py) asks
 for approach_margin less than speed control: closing in from far, waiting for d_desire
 would mean braking hard past it, and behind a lead that accelerates more gently than
-speed control would, speed control would overshoot the gap. (A design that limits its
-own jerk, mpc, asks for less than speed control on engaging far behind a lead only
-because it ramps up: it takes over at once and hands back within about 2.5 s, two
-switches with the same demand as speed control's.) And
+speed control would, speed control would overshoot the gap. Beyond L_desire it has to
+ask for less than the present demand as well: a design that limits its own jerk (mpc)
+asks for less than speed control on engaging far behind a lead only because both ramp
+up, and took over at once to hand back 2.4 s later. Both thresholds stay below the way
+out (a_follow >= a_cruise), so the hysteresis holds. And
 the velocity criterion acts once per close encounter: distance control entered
 inside d_desire is not handed back by it again until the gap has recovered to
 d_desire (or the target changed); otherwise a lead slightly faster than ego,
@@ -54,6 +55,7 @@ class Situation:
     rel_speed_mps: float  # lead minus ego: positive when the lead pulls away
     a_follow_mps2: float  # what distance control asks for
     a_cruise_mps2: float  # what speed control asks for
+    a_prev_mps2: float = 0.0  # the demand of the last tick (after the jerk limit)
     stopped: bool = False  # a stopped car cannot be slowed down: no velocity criterion
 
 
@@ -67,4 +69,7 @@ def step_switch(x: Situation, p: SwitchingParams, s: SwitchState) -> SwitchState
         return SwitchState(not leave, armed)
     if x.gap_m < x.desired_gap_m:
         return SwitchState(True, False)
-    return SwitchState(x.a_follow_mps2 < x.a_cruise_mps2 - p.approach_margin_mps2, armed)
+    a_cruise = x.a_cruise_mps2
+    if x.gap_m > p.t_safety * x.desired_gap_m:
+        a_cruise = min(a_cruise, x.a_prev_mps2)  # far: only asking to come down from the present demand
+    return SwitchState(x.a_follow_mps2 < a_cruise - p.approach_margin_mps2, armed)

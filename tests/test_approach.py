@@ -112,7 +112,5 @@ def test_closing_in_from_150m_on_a_slower_lead_settles_without_undershoot(networ
     s, _ = sil_summary(network, scenarios.load(path), EcuParams(controller=controller))
     assert not s["collision"] and s["fcw_count"] == 0 and s["aeb_count"] == 0
     assert s["min_gap_m"] > 0.95 * (1.5 * 14.0 + EcuParams().spacing.d0_m)
-    # mpc ramps up under its own jerk limit on engaging, which the approach criterion reads as asking for
-    # less than speed control: FOLLOW for its first 2.4 s, two switches more with the same demand.
-    assert s["mode_switches"] == (3 if controller == "mpc" else 1)
+    assert s["mode_switches"] == 1
     assert s["iso15622"]["decel_ok"] and s["iso15622"]["jerk_ok"]

@@ -19,8 +19,8 @@ D_DES = 30.0
 TICK = 0.01
 
 
-def _sit(gap, rel=0.0, a_follow=0.0, a_cruise=0.0):
-    return Situation(gap, D_DES, rel, a_follow, a_cruise)
+def _sit(gap, rel=0.0, a_follow=0.0, a_cruise=0.0, a_prev=0.0):
+    return Situation(gap, D_DES, rel, a_follow, a_cruise, a_prev)
 
 
 def test_distance_criterion_has_the_t_safety_band_as_hysteresis():
@@ -41,6 +41,11 @@ def test_approach_criterion_starts_distance_control_early_when_closing_in():
     far = _sit(3 * D_DES, rel=-8.0, a_follow=-0.6, a_cruise=0.0)
     assert step_switch(far, SW, SwitchState(False)).distance_control
     assert not step_switch(dataclasses.replace(far, a_follow_mps2=-0.05), SW, SwitchState(False)).distance_control
+    # Far away, both ramping up from the same present demand (mpc's own jerk limit) is not asking for less ...
+    ramp = _sit(3 * D_DES, rel=-6.0, a_follow=0.025, a_cruise=2.0, a_prev=0.0)
+    assert not step_switch(ramp, SW, SwitchState(False)).distance_control
+    # ... nor beyond L_desire; within it, a lead accelerating more gently than speed control would is.
+    assert step_switch(dataclasses.replace(ramp, gap_m=D_DES * SW.t_safety), SW, SwitchState(False)).distance_control
 
 
 def test_velocity_criterion_hands_back_once_while_the_lead_pulls_away():
@@ -73,11 +78,12 @@ def test_steady_following_with_noise_never_chatters(samples):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.floats(0.3, 4.0), st.floats(-10.0, 10.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.booleans(),
-       st.booleans(), st.booleans())
-def test_a_situation_that_stays_gives_a_decision_that_stays(gap_frac, rel, a_follow, a_cruise, stopped, dist, armed):
+@given(st.floats(0.3, 4.0), st.floats(-10.0, 10.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
+       st.booleans(), st.booleans(), st.booleans())
+def test_a_situation_that_stays_gives_a_decision_that_stays(gap_frac, rel, a_follow, a_cruise, a_prev, stopped, dist,
+                                                            armed):
     """Hysteresis everywhere: whatever the start, the same situation settles after one change at most."""
-    x = dataclasses.replace(_sit(D_DES * gap_frac, rel, a_follow, a_cruise), stopped=stopped)
+    x = dataclasses.replace(_sit(D_DES * gap_frac, rel, a_follow, a_cruise, a_prev), stopped=stopped)
     states = [SwitchState(dist, armed)]
     for _ in range(4):
         states.append(step_switch(x, SW, states[-1]))
