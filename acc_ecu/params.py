@@ -239,7 +239,9 @@ class SwitchingParams:
                                    "still slows the car hands over to speed control")
     approach_margin_mps2: float = param(0.1, 0.0, 1.0, "m/s^2",
                                         "approach criterion (ours): distance control starts once it asks this much "
-                                        "less than speed control, before the gap is down to d_desire")
+                                        "less than speed control (beyond L_desire: and than the present demand), "
+                                        "before the gap is down to d_desire; also the hysteresis of the velocity "
+                                        "criterion's hold on the demand")
 
 
 @dataclass(frozen=True)
@@ -254,6 +256,9 @@ class ApproachParams:
                                       "closing speed still allowed on reaching the final gap, left to the distance "
                                       "controller; keeps the approach out of steady following")
     gain_per_s: float = param(1.0, 0.1, 5.0, "1/s", "how fast a closing speed above the allowed one is braked off")
+    closing_fade_mps: float = param(1.0, 0.1, 5.0, "m/s",
+                                    "the bound fades in over this much closing speed above closing_margin, so that "
+                                    "radar-rate noise about the margin does not switch it on and off")
     min_room_m: float = param(1.0, 0.1, 10.0, "m", "the room to d_desire is taken as at least this")
     fade_m: float = param(5.0, 0.1, 50.0, "m",
                           "the bound fades out over this last room before d_desire, where the distance "

@@ -25,6 +25,11 @@ inside d_desire is not handed back by it again until the gap has recovered to
 d_desire (or the target changed); otherwise a lead slightly faster than ego,
 followed too closely, would make the two controllers take turns.
 
+The velocity criterion acts inside L_desire only (beyond it speed control is safe by the
+distance criterion alone), and holds on while the lead is faster at all and distance
+control asks for less than approach_margin: noise about lead_faster_mps or about a
+demand of 0 would otherwise flap the mode every tick.
+
 While the velocity criterion holds speed control inside the gap distance control wants,
 speed control does not accelerate (the stack caps it at 0): the report calls
 accelerating safe there, but on a cut-in 3 m/s faster, 8 m ahead, speed control
@@ -55,14 +60,18 @@ class Situation:
     rel_speed_mps: float  # lead minus ego: positive when the lead pulls away
     a_follow_mps2: float  # what distance control asks for
     a_cruise_mps2: float  # what speed control asks for
-    a_prev_mps2: float = 0.0  # the demand of the last tick (after the jerk limit)
-    stopped: bool = False  # a stopped car cannot be slowed down: no velocity criterion
+    a_prev_mps2: float  # the demand of the last tick (after the jerk limit)
+    stopped: bool  # a stopped car cannot be slowed down: no velocity criterion
 
 
 def step_switch(x: Situation, p: SwitchingParams, s: SwitchState) -> SwitchState:
     armed = s.velocity_armed or x.gap_m >= x.desired_gap_m
-    lead_pulls_away = armed and not x.stopped and x.rel_speed_mps > p.lead_faster_mps and x.a_follow_mps2 < 0.0
-    if lead_pulls_away:
+    inside = x.gap_m <= p.t_safety * x.desired_gap_m
+    if s.lead_pulls_away:  # holding on: hysteresis in both criteria, or noise about them would flap the mode
+        lead_pulls_away = x.rel_speed_mps > 0.0 and x.a_follow_mps2 < p.approach_margin_mps2
+    else:
+        lead_pulls_away = armed and x.rel_speed_mps > p.lead_faster_mps and x.a_follow_mps2 < 0.0
+    if lead_pulls_away and inside and not x.stopped:
         return SwitchState(False, True, True)
     if s.distance_control:
         leave = x.gap_m > p.t_safety * x.desired_gap_m and x.a_follow_mps2 >= x.a_cruise_mps2

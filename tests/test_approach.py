@@ -62,13 +62,21 @@ def test_still_accelerating_it_starts_braking_earlier():
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.floats(0.0, 200.0), st.floats(-30.0, -1.01), st.floats(5.0, 60.0), st.floats(-2.5, 2.5))
-def test_continuous_where_it_binds(gap, rel, d_des, a_prev):
-    """No jumps, in particular not at d_desire, where the bound fades out: chatter would follow."""
-    a = approach_demand(gap, rel, d_des, a_prev, JERK, AP)
+@given(st.floats(0.0, 200.0), st.floats(-30.0, 1.0), st.floats(5.0, 60.0), st.floats(-2.5, 2.5),
+       st.floats(-2.5, 2.5))
+def test_continuous(gap, rel, d_des, a_prev, a_follow):
+    """No jumps, in particular not at d_desire and at the closing margin, where the bound fades: noise
+    about either would make the demand chatter."""
+    a = bound_approach(a_follow, gap, rel, d_des, a_prev, JERK, AP)
     for g, r, d, ap in ((gap + 1e-4, rel, d_des, a_prev), (gap, rel - 1e-4, d_des, a_prev),
                         (gap, rel, d_des + 1e-4, a_prev), (gap, rel, d_des, a_prev + 1e-4)):
-        assert abs(approach_demand(g, r, d, ap, JERK, AP) - a) < 0.05  # steep only where sqrt(2 a_app room) is
+        assert abs(bound_approach(a_follow, g, r, d, ap, JERK, AP) - a) < 0.05  # steep only where sqrt(room) is
+
+
+@pytest.mark.parametrize("rel", [-1.0, -1.0 - 1e-6])
+def test_no_jump_at_the_closing_margin(rel):
+    """The case that found the jump: accelerating hard, 3 m beyond the gap, closing right at the margin."""
+    assert bound_approach(0.3, D_DES + 3.0, rel, D_DES, 2.45, JERK, AP) == pytest.approx(0.3, abs=1e-4)
 
 
 @settings(max_examples=300, deadline=None)

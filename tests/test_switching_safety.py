@@ -19,8 +19,8 @@ D_DES = 30.0
 TICK = 0.01
 
 
-def _sit(gap, rel=0.0, a_follow=0.0, a_cruise=0.0, a_prev=0.0):
-    return Situation(gap, D_DES, rel, a_follow, a_cruise, a_prev)
+def _sit(gap, rel=0.0, a_follow=0.0, a_cruise=0.0, a_prev=0.0, stopped=False):
+    return Situation(gap, D_DES, rel, a_follow, a_cruise, a_prev, stopped)
 
 
 def test_distance_criterion_has_the_t_safety_band_as_hysteresis():
@@ -45,7 +45,8 @@ def test_approach_criterion_starts_distance_control_early_when_closing_in():
     ramp = _sit(3 * D_DES, rel=-6.0, a_follow=0.025, a_cruise=2.0, a_prev=0.0)
     assert not step_switch(ramp, SW, SwitchState(False)).distance_control
     # ... nor beyond L_desire; within it, a lead accelerating more gently than speed control would is.
-    assert step_switch(dataclasses.replace(ramp, gap_m=D_DES * SW.t_safety), SW, SwitchState(False)).distance_control
+    assert step_switch(dataclasses.replace(ramp, gap_m=0.99 * D_DES * SW.t_safety), SW,
+                       SwitchState(False)).distance_control
 
 
 def test_velocity_criterion_hands_back_once_while_the_lead_pulls_away():
@@ -55,8 +56,11 @@ def test_velocity_criterion_hands_back_once_while_the_lead_pulls_away():
     assert not s.distance_control  # the lead is faster: speed control is safe even inside L_desire
     assert step_switch(dataclasses.replace(pulls_away, stopped=True), SW, following).distance_control  # at a stop
     assert not step_switch(pulls_away, SW, s).distance_control  # and speed control keeps it meanwhile
-    # Ego caught up: distance control again, and the velocity criterion is spent for this encounter ...
+    # A lead only a little faster now keeps it (hysteresis) ...
     s = step_switch(_sit(D_DES * 0.8, rel=0.2, a_follow=-0.4, a_cruise=1.0), SW, s)
+    assert not s.distance_control
+    # ... ego caught up: distance control again, and the velocity criterion is spent for this encounter ...
+    s = step_switch(_sit(D_DES * 0.8, rel=-0.1, a_follow=-0.4, a_cruise=1.0), SW, s)
     assert s.distance_control and not s.velocity_armed
     assert step_switch(pulls_away, SW, s).distance_control
     # ... until the gap has recovered to d_desire.
@@ -75,6 +79,25 @@ def test_steady_following_with_noise_never_chatters(samples):
         switches += nxt.distance_control != s.distance_control
         s = nxt
     assert switches <= 1
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(1.0, 1.12), st.floats(0.7, 1.3), st.floats(-0.08, 0.08)), min_size=50,
+                max_size=300))
+def test_noise_about_the_velocity_criterion_does_not_flap_the_mode(samples):
+    """Between d_desire and L_desire, the lead about lead_faster_mps faster and distance control asking
+    about 0: radar and demand noise, at most the one switch the criterion is for."""
+    s, switches = SwitchState(True), 0
+    for gap_frac, rel_frac, a in samples:
+        nxt = step_switch(_sit(D_DES * gap_frac, SW.lead_faster_mps * rel_frac, a, 1.0, 0.0), SW, s)
+        switches += nxt.distance_control != s.distance_control
+        s = nxt
+    assert switches <= 1
+
+
+def test_the_velocity_criterion_acts_inside_l_desire_only():
+    beyond = _sit(1.2 * D_DES * SW.t_safety, rel=SW.lead_faster_mps + 1.0, a_follow=-0.3, a_cruise=1.0)
+    assert not step_switch(beyond, SW, SwitchState(False)).lead_pulls_away
 
 
 @settings(max_examples=300, deadline=None)

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from acc_ecu.params import EcuParams
-from acc_ecu.signals import Mode
-from acc_ecu.signals import FaultReason
+from acc_ecu.signals import FaultReason, Mode
 from calibration.summary import Series, ecu_series, fault_count, following_errors
 from conftest import sil_summary
 from vehicle_sim import scenario as scenarios
