@@ -80,6 +80,19 @@ def test_sinusoidal_speed_and_sensor_noise_settings(tmp_path):
         scenarios.load(p)
 
 
+@pytest.mark.parametrize("events, message", [
+    ('[[driver_events]]\nat_s = 0.2\naction = "set"', "after the press of Set at t = 0"),
+    ('[[driver_events]]\nat_s = 4.1\naction = "cancel"', "after the 'cancel' at 4.0 s"),
+])
+def test_presses_of_one_button_closer_than_a_press_are_refused(tmp_path, events, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(GOOD + events + "\n")
+    with pytest.raises(UserError, match=message):
+        scenarios.load(p)
+    p.write_text(GOOD + events.replace("0.2", "0.3").replace("4.1", "4.3") + "\n")
+    scenarios.load(p)  # a press apart is fine
+
+
 @pytest.mark.parametrize("change, key", [
     (("initial_speed_mps = 11.1", "initial_speed_mps = -1.0"), "ego.initial_speed_mps"),
     (("lane = 0", "lane = 3"), "targets[0].lane"),

@@ -1,20 +1,16 @@
 """The driver at the HMI: buttons, set speed, time gap and pedals as functions of time.
 
-Buttons are momentary: a press lasts ``PRESS_S``, as a finger on a steering-wheel
-switch does (0.1-0.3 s). ``engaged = true`` in the scenario is a press of Set at
-t = 0. The ECU counts a press begun during its start-up once its inputs are all
-there (radar's first frame comes after up to 50 ms); a 0.1 s press left a real-time
-ECU delayed by a loaded host 50 ms to catch it, so presses last 0.3 s. The ECU acts
-on the edge, so the length changes nothing once it is caught.
+Buttons are momentary: a press lasts ``PRESS_S`` (scenario.py says why 0.3 s). The ECU
+acts on the edge, so the length changes nothing once the press is caught. ``engaged =
+true`` in the scenario is a press of Set at t = 0.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vehicle_sim.scenario import DriverEvent, Scenario
+from vehicle_sim.scenario import PRESS_S, DriverEvent, Scenario
 
-PRESS_S = 0.3
 BUTTON_SIGNAL = {"set": "SetButton", "resume": "ResumeButton", "cancel": "CancelButton"}
 
 

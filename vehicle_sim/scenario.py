@@ -23,6 +23,10 @@ from vehicle_sim.sensors import SensorNoise
 
 LANES = (-1, 0, 1)
 BUTTON_ACTIONS = ("set", "resume", "cancel")
+# How long the driver's finger stays on a button (real presses last 0.1-0.3 s). The ECU counts a
+# press begun during its start-up once its inputs are all there (radar's first frame comes after up
+# to 50 ms); a 0.1 s press left a real-time ECU on a loaded host 50 ms to catch it.
+PRESS_S = 0.3
 VALUE_ACTIONS = {"set_speed": (0.0, 70.0), "time_gap": (0.8, 3.0), "accel_pedal": (0.0, 100.0)}
 ACTIONS = BUTTON_ACTIONS + tuple(VALUE_ACTIONS) + ("brake_pedal", "main_switch")
 
@@ -190,6 +194,18 @@ def _event(e: _Table, duration_s: float) -> DriverEvent:
     return DriverEvent(at, action, value, dur)
 
 
+def _check_presses(events: tuple[DriverEvent, ...], engaged: bool) -> None:
+    """Two presses of one button closer than a press lasts would merge into one: refuse them."""
+    last = {"set": (0.0, "the press of Set at t = 0 (engaged = true)")} if engaged else {}
+    for e in events:
+        if e.action not in BUTTON_ACTIONS:
+            continue
+        if e.action in last and e.at_s - last[e.action][0] < PRESS_S - 1e-9:  # 4.3 - 4.0 < 0.3 in floats
+            raise UserError(f"driver_events: '{e.action}' at {e.at_s} s comes less than {PRESS_S} s after "
+                            f"{last[e.action][1]}; a press lasts {PRESS_S} s, space them further apart")
+        last[e.action] = (e.at_s, f"the '{e.action}' at {e.at_s} s")
+
+
 def parse(data: dict, source: str) -> Scenario:
     """Validate a parsed TOML document; raise UserError("<source>: <key>: <reason>")."""
     try:
@@ -209,6 +225,7 @@ def parse(data: dict, source: str) -> Scenario:
             raise UserError("'road.grade_t_s' and 'road.grade' must have the same length")
         road.done()
         events = tuple(sorted((_event(e, duration) for e in top.tables("driver_events")), key=lambda e: e.at_s))
+        _check_presses(events, ego.engaged)
         sensors = top.table("sensors", required=False)
         noise = sensors.boolean("noise", required=False, default=True)
         seed = sensors.number("seed", 0, 2**32 - 1, required=False, default=1, integer=True)
