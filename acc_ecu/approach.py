@@ -26,9 +26,8 @@ while followed, noise) they keep it too. Everything is continuous in gap, speeds
 a_prev (room is floored and faded, not switched), so that taking the bound into the
 demand cannot chatter. It still shapes moderate offsets: a car 12.5 m behind its gap and
 accelerating at 2 m/s^2 is allowed only ~2.6 m/s of closing, since swinging the demand
-down to -a_app takes time. The lead's
-acceleration is not used: the radar's relative speed would have to be differentiated, and
-the feedback absorbs it.
+down to -a_app takes time. The lead's acceleration is not used: the radar's relative
+speed would have to be differentiated, and the feedback absorbs it.
 """
 
 from __future__ import annotations

@@ -74,11 +74,11 @@ def step_switch(x: Situation, p: SwitchingParams, s: SwitchState) -> SwitchState
     if lead_pulls_away and inside and not x.stopped:
         return SwitchState(False, True, True)
     if s.distance_control:
-        leave = x.gap_m > p.t_safety * x.desired_gap_m and x.a_follow_mps2 >= x.a_cruise_mps2
+        leave = not inside and x.a_follow_mps2 >= x.a_cruise_mps2
         return SwitchState(not leave, armed)
     if x.gap_m < x.desired_gap_m:
         return SwitchState(True, False)
     a_cruise = x.a_cruise_mps2
-    if x.gap_m > p.t_safety * x.desired_gap_m:
+    if not inside:
         a_cruise = min(a_cruise, x.a_prev_mps2)  # far: only asking to come down from the present demand
     return SwitchState(x.a_follow_mps2 < a_cruise - p.approach_margin_mps2, armed)

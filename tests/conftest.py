@@ -65,6 +65,35 @@ seed = 3
 """
 
 
+# Ego engaged at 20 m/s (set speed 30) behind one lead whose speed may swing, sensor noise on.
+LEAD_AHEAD_TOML = """
+name = "lead-ahead"
+duration_s = {duration}
+[ego]
+initial_speed_mps = 20.0
+set_speed_mps = 30.0
+time_gap_s = 1.5
+engaged = true
+[[targets]]
+initial_gap_m = {gap}
+lane = 0
+speed_t_s = [0.0]
+speed_mps = [{lead}]
+speed_sine_amplitude_mps = {amplitude}
+speed_sine_period_s = 20.0
+[sensors]
+noise = true
+seed = 11
+"""
+
+
+def lead_ahead_scenario(tmp_path: Path, duration: float, gap: float, lead: float, amplitude: float = 0.0):
+    """LEAD_AHEAD_TOML written to tmp_path and loaded."""
+    p = tmp_path / f"lead-ahead-{duration:.0f}-{gap:.0f}.toml"
+    p.write_text(LEAD_AHEAD_TOML.format(duration=duration, gap=gap, lead=lead, amplitude=amplitude))
+    return scenarios.load(p)
+
+
 def follow_scenario(tmp_path: Path, **kw):
     """FOLLOW_TOML written to tmp_path and loaded; defaults: 40 s, 40 m gap, lead holds 15 m/s, no noise."""
     p = tmp_path / "follow.toml"

@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 from acc_ecu.approach import bound_approach
 from acc_ecu.params import ApproachParams, EcuParams
 from acc_ecu.upper import REGISTRY
-from conftest import sil_summary
-from vehicle_sim import scenario as scenarios
+from conftest import lead_ahead_scenario, sil_summary
 
 AP = ApproachParams()
 D_DES, JERK = 35.0, EcuParams().limits.jerk_max_mps3
@@ -89,25 +88,6 @@ def test_closing_faster_or_closer_never_allows_more(gap, rel, d_des, a_prev):
     assert approach_demand(gap - 0.5, rel, d_des, a_prev, JERK, AP) <= a + 1e-9
 
 
-APPROACH = """
-name = "approach-150m"
-duration_s = 40.0
-[ego]
-initial_speed_mps = 20.0
-set_speed_mps = 30.0
-time_gap_s = 1.5
-engaged = true
-[[targets]]
-initial_gap_m = 150.0
-lane = 0
-speed_t_s = [0.0]
-speed_mps = [14.0]
-[sensors]
-noise = true
-seed = 11
-"""
-
-
 @pytest.mark.parametrize("controller", list(REGISTRY))
 def test_closing_in_from_150m_on_a_slower_lead_settles_without_undershoot(network, tmp_path, controller):
     """Ego accelerates toward its set speed, then brakes at the comfort limit at most and stops closing at the gap.
@@ -115,9 +95,7 @@ def test_closing_in_from_150m_on_a_slower_lead_settles_without_undershoot(networ
     Measured without the approach bound: gap down to 24 m (lqr) and to 8 m with the AEB firing (mpc,
     robust); with it, 25.6-26.0 m against 26.0 m desired, one mode switch, no FCW, for every design.
     """
-    path = tmp_path / "approach.toml"
-    path.write_text(APPROACH)
-    s, _ = sil_summary(network, scenarios.load(path), EcuParams(controller=controller))
+    s, _ = sil_summary(network, lead_ahead_scenario(tmp_path, 40.0, 150.0, 14.0), EcuParams(controller=controller))
     assert not s["collision"] and s["fcw_count"] == 0 and s["aeb_count"] == 0
     assert s["min_gap_m"] > 0.95 * (1.5 * 14.0 + EcuParams().spacing.d0_m)
     assert s["mode_switches"] == 1

@@ -94,15 +94,15 @@ def test_realtime_agrees_with_sil(network, realtime_run):
     sc_path, out, rt = realtime_run
     # A fault cancels ACC, and the rest of the run cannot agree; it means the host starved a process
     # for more than 3 cycles (30 ms for VEHICLE_STATE), which the jitter figures then show.
-    timeline = _mode_timeline(out / "trace.blf")
-    assert rt["fault_count"] == 0, f"real-time run faulted: host too loaded? {timeline}, tick {rt['tick']}"
+    blf = out / "trace.blf"  # messages are evaluated only on failure: the timeline decodes the whole trace
+    assert rt["fault_count"] == 0, f"real-time run faulted: host too loaded? {_mode_timeline(blf)}, tick {rt['tick']}"
     sil, data = sil_summary(network, scenarios.load(sc_path))
     from vehicle_sim.truth import load
     truth, _ = load(out / "truth.npz")
     t = data.truth["t_s"]
     v_rt = np.interp(t, truth["t_s"], truth["ego_speed_mps"])
     g_rt = np.interp(t, truth["t_s"], np.where(np.isfinite(truth["gap_m"]), truth["gap_m"], np.nan))
-    assert np.max(np.abs(v_rt - data.truth["ego_speed_mps"])) < 0.15, timeline
+    assert np.max(np.abs(v_rt - data.truth["ego_speed_mps"])) < 0.15, _mode_timeline(blf)
     in_lane = np.isfinite(data.truth["gap_m"])
     assert np.array_equal(np.isfinite(g_rt[1:-1]), in_lane[1:-1])  # the lead leaves at the same time
     assert np.max(np.abs(g_rt - data.truth["gap_m"])[in_lane]) < 0.4

@@ -10,7 +10,7 @@ import pytest
 from acc_ecu.params import EcuParams
 from acc_ecu.signals import FaultReason, Mode
 from calibration.summary import Series, ecu_series, fault_count, following_errors
-from conftest import sil_summary
+from conftest import lead_ahead_scenario, sil_summary
 from vehicle_sim import scenario as scenarios
 
 TABLE3 = [n for n in scenarios.builtin_names() if not n.startswith("lead-sinusoidal")]
@@ -102,27 +102,6 @@ def test_after_a_long_stop_the_car_waits_for_the_drivers_resume(network):
     assert s["final_speed_mps"] > 10.0 and not s["collision"]
 
 
-LONG_SINE = """
-name = "long-sine"
-duration_s = {duration}
-[ego]
-initial_speed_mps = 20.0
-set_speed_mps = 30.0
-time_gap_s = 1.5
-engaged = true
-[[targets]]
-initial_gap_m = {gap}
-lane = 0
-speed_t_s = [0.0]
-speed_mps = [{lead}]
-speed_sine_amplitude_mps = 3.0
-speed_sine_period_s = 20.0
-[sensors]
-noise = true
-seed = 11
-"""
-
-
 @pytest.mark.parametrize("gap, lead", [(35.0, 20.0), (150.0, 14.0)])
 def test_mode_switches_do_not_grow_with_time(network, tmp_path, gap, lead):
     """Steady following, and an approach from 150 m: the count after 120 s equals the count after 60 s.
@@ -132,9 +111,7 @@ def test_mode_switches_do_not_grow_with_time(network, tmp_path, gap, lead):
     """
     counts = []
     for duration in (60.0, 120.0):
-        p = tmp_path / f"s{duration:.0f}.toml"
-        p.write_text(LONG_SINE.format(duration=duration, gap=gap, lead=lead))
-        s, _ = sil_summary(network, scenarios.load(p))
+        s, _ = sil_summary(network, lead_ahead_scenario(tmp_path, duration, gap, lead, amplitude=3.0))
         assert not s["collision"] and s["actuator_overlap_ticks"] == 0
         counts.append(s["mode_switches"])
     assert counts[0] == counts[1] <= 2, counts
