@@ -1,16 +1,12 @@
-"""Opening a python-can bus from python-can style options, and the embedded bus server.
+"""Opening a python-can bus from python-can style options.
 
-The embedded bus is python-can-remote's websocket server in front of python-can's
-``virtual`` backend: every client gets its own virtual bus on one shared channel,
-so frames from one process reach all the others, with no kernel module. It binds
-to 127.0.0.1 unless told otherwise.
+``-i embedded`` is this project's own bus (:mod:`embedded_bus`, a python-can
+interface plugin): with a channel it is a running server's ``HOST:PORT``; without
+one, ``acc-hil run`` starts a server on 127.0.0.1 and a free port.
 """
 
 from __future__ import annotations
 
-import logging
-import signal
-import sys
 from dataclasses import dataclass
 
 import can
@@ -18,20 +14,19 @@ import can
 from hilbase.errors import UserError
 
 EMBEDDED = "embedded"
-VIRTUAL_CHANNEL = "acc-hil"
 
 
 @dataclass(frozen=True)
 class BusSpec:
-    """Where to find the bus: a python-can interface and channel, or the embedded server."""
+    """Where to find the bus: a python-can interface and channel (``embedded`` without one: start a server)."""
 
     interface: str
     channel: str | None = None
     bitrate: int | None = None
 
     @property
-    def embedded(self) -> bool:
-        return self.interface == EMBEDDED
+    def needs_server(self) -> bool:
+        return self.interface == EMBEDDED and self.channel is None
 
     def describe(self) -> str:
         return f"interface '{self.interface}', channel '{self.channel}'"
@@ -58,17 +53,17 @@ def resolve(interface: str | None, channel: str | None, bitrate: int | None) -> 
         interface = cfg["interface"]
         channel = channel if channel is not None else cfg.get("channel")
         bitrate = bitrate if bitrate is not None else cfg.get("bitrate")
-    if interface != EMBEDDED and interface not in can.VALID_INTERFACES:
+    if interface not in can.VALID_INTERFACES:
         known = ", ".join(sorted(can.VALID_INTERFACES))
-        raise UserError(f"unknown CAN interface '{interface}'; use '{EMBEDDED}' or one of: {known}")
+        raise UserError(f"unknown CAN interface '{interface}'; known: {known}")
     return BusSpec(interface, channel, bitrate)
 
 
 def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
     """Open the bus or raise a one-line UserError naming interface and channel."""
-    if spec.embedded:
+    if spec.needs_server:
         raise UserError("this process needs a running bus: start the embedded one with 'acc-hil bus' and pass "
-                        "-i remote -c ws://127.0.0.1:PORT/, or use -i socketcan -c vcan0")
+                        "-i embedded -c 127.0.0.1:PORT, or use -i socketcan -c vcan0")
     config = dict(kwargs)
     if spec.bitrate is not None:
         config["bitrate"] = spec.bitrate
@@ -80,38 +75,3 @@ def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
         if spec.interface == "socketcan":
             hint = " (create it with: sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0)"
         raise UserError(f"cannot open CAN bus ({spec.describe()}): {reason}{hint}") from None
-
-
-class EmbeddedServer:
-    """The embedded bus in this process; ``url`` is the channel clients pass with ``-i remote``."""
-
-    def __init__(self, host: str = "127.0.0.1", port: int = 0):
-        from can_remote.server import RemoteServer  # imported here: only the bus process needs it
-
-        logging.getLogger("can_remote").setLevel(logging.WARNING)
-        try:
-            self._server = RemoteServer(host, port, interface="virtual", channel=VIRTUAL_CHANNEL,
-                                        receive_own_messages=False)
-        except OSError as e:
-            raise UserError(f"cannot start the embedded bus on {host}:{port}: {e.strerror or e}") from None
-        self.url = f"ws://{host}:{self._server.server_port}/"
-
-    def serve_forever(self) -> None:
-        """Serve until SIGTERM or SIGINT."""
-        def stop(*_):
-            raise KeyboardInterrupt
-        signal.signal(signal.SIGTERM, stop)
-        try:
-            self._server.serve_forever(poll_interval=0.1)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self._server.server_close()
-
-
-def serve(host: str = "127.0.0.1", port: int = 0) -> None:
-    """Start the embedded bus, print its URL on one line (for a parent process), serve."""
-    server = EmbeddedServer(host, port)
-    print(server.url, flush=True)
-    sys.stdout.flush()
-    server.serve_forever()

@@ -14,10 +14,10 @@ def bus_options(f):
     """-i/--interface, -c/--channel, -b/--bitrate, as python-can's own tools spell them."""
     f = click.option("-b", "--bitrate", type=int, default=None, help="Bitrate in bit/s (interface dependent).")(f)
     f = click.option("-c", "--channel", default=None,
-                     help="python-can channel, e.g. vcan0, or ws://127.0.0.1:PORT/ for -i remote.")(f)
+                     help="python-can channel, e.g. vcan0, or 127.0.0.1:PORT of a running embedded bus.")(f)
     f = click.option("-i", "--interface", default=None,
-                     help="python-can interface (socketcan, remote, virtual, ...) or 'embedded'. "
-                          "Default: python-can's config (CAN_INTERFACE, ~/.canrc), else embedded.")(f)
+                     help="python-can interface (embedded, socketcan, virtual, ...). Default: python-can's config "
+                          "(CAN_INTERFACE, ~/.canrc), else the embedded bus, started for the run.")(f)
     return f
 
 
