@@ -8,12 +8,13 @@ cantools, so there is no second copy of the layout to keep in step.
 E2E is AUTOSAR profile 2 on every frame: ``CRC`` in byte 0, ``Counter`` in the
 low nibble of byte 1. The DataIDList of a message is our choice, derived from
 its ``E2EDataID`` attribute ``base``: ``[(base + k) % 256 for k in range(16)]``,
-so the counter value ``k`` selects data ID ``base + k``.
+so the counter value ``k`` selects data ID ``base + k``. :meth:`Network.decode`
+checks one frame on its own (CRC, DBC ranges); the sequence and the supervision
+of an input over time are :mod:`dbc.e2e`'s.
 """
 
 from __future__ import annotations
 
-import collections
 import enum
 import functools
 import os
@@ -32,10 +33,9 @@ from hilbase.errors import UserError
 __all__ = [
     "DEFAULT_DBC",
     "Decoded",
-    "E2EStatus",
+    "Integrity",
     "Network",
     "NetworkError",
-    "Receiver",
     "Transmitter",
 ]
 
@@ -50,39 +50,37 @@ class NetworkError(UserError):
     """The DBC is unusable, or code asked for a message/signal/node it does not define."""
 
 
-class E2EStatus(enum.Enum):
-    """Outcome of the E2E check of one received frame."""
+class Integrity(enum.Enum):
+    """What one frame on its own says: intact, corrupted, or intact but carrying values outside the DBC."""
 
     OK = "ok"
     CRC_ERROR = "crc"
-    COUNTER_SKIPPED = "counter-skipped"
-    COUNTER_REPEATED = "counter-repeated"
+    OUT_OF_RANGE = "out-of-range"
 
 
 @dataclass(frozen=True, slots=True)
 class Decoded:
-    """One received frame in physical units, with its E2E verdict.
+    """One received frame in physical units, with its integrity.
 
-    The values are decoded even when the check failed (for logging); use them
-    for control only when ``ok``.
+    The values are decoded even when the check failed (for logging; none for a
+    frame of the wrong length); use them only when ``ok``, and through an
+    :class:`dbc.e2e.InputMonitor` to judge the sequence too.
     """
 
     name: str
     signals: dict[str, float]  # physical values; CRC and Counter removed
-    status: E2EStatus
+    integrity: Integrity
     counter: int
-    lost: int  # frames missed according to the counter; 0 unless COUNTER_SKIPPED
 
     @property
     def ok(self) -> bool:
-        """True if the CRC matched and the counter advanced by exactly one (or was the first)."""
-        return self.status is E2EStatus.OK
+        return self.integrity is Integrity.OK
 
 
 class _Spec:
     """What encode/decode need per message, computed once at load."""
 
-    __slots__ = ("message", "name", "frame_id", "senders", "defaults", "limits")
+    __slots__ = ("message", "name", "frame_id", "senders", "defaults", "limits", "tolerance")
 
     def __init__(self, message: cantools.database.Message, limits: dict[str, tuple[float, float]]) -> None:
         self.message = message
@@ -90,6 +88,8 @@ class _Spec:
         self.frame_id: int = message.frame_id
         self.senders: tuple[str, ...] = tuple(message.senders)
         self.limits = limits  # settable signal -> (min, max); excludes CRC and Counter
+        # a bound between two raw steps decodes to the nearer step: half a step either way is still in range
+        self.tolerance = {s.name: abs(s.scale) / 2 for s in message.signals if s.name in limits}
         # 0 where the range allows it, else the nearer bound (e.g. a time gap of 0.8..3 s)
         self.defaults: dict[str, float] = {_CRC: 0, _COUNTER: 0}
         for name, (lo, hi) in limits.items():
@@ -172,9 +172,30 @@ class Network:
         """A fresh sender (counters at 0); with ``node``, it refuses messages that node does not send."""
         return Transmitter(self, node)
 
-    def receiver(self) -> Receiver:
-        """A fresh E2E receiver (no counter history)."""
-        return Receiver(self)
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """Decode and check one frame; ``None`` if its id is not in the network.
+
+        Extended, remote and error frames are never ours (``None``). A frame that
+        is not 8 bytes long is a ``CRC_ERROR`` with no signals. A frame whose CRC
+        holds but whose raw values decode outside a signal's DBC [min, max] is
+        ``OUT_OF_RANGE`` (a sender bug or a forged frame: never clamp and use it).
+        """
+        spec = self._by_id.get(msg.arbitration_id)
+        if spec is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return None
+        data = msg.data
+        if len(data) != _FRAME_BYTES:
+            return Decoded(spec.name, {}, Integrity.CRC_ERROR, data[1] & 0x0F if len(data) > 1 else 0)
+        counter = data[1] & 0x0F
+        signals = spec.message.decode(data, decode_choices=False, scaling=True)
+        del signals[_CRC], signals[_COUNTER]
+        if self.crc(bytes(data[1:]), spec.name) != data[0]:
+            return Decoded(spec.name, signals, Integrity.CRC_ERROR, counter)  # type: ignore[arg-type]
+        for key, (lo, hi) in spec.limits.items():
+            value = signals[key]
+            if value < lo - spec.tolerance[key] or value > hi + spec.tolerance[key]:
+                return Decoded(spec.name, signals, Integrity.OUT_OF_RANGE, counter)  # type: ignore[arg-type]
+        return Decoded(spec.name, signals, Integrity.OK, counter)  # type: ignore[arg-type]
 
     # -- internals ---------------------------------------------------------
 
@@ -295,61 +316,6 @@ class Transmitter:
         return NetworkError(
             f"unknown signal {key!r} in {spec.name} ({self._network._path}); known: {', '.join(spec.limits)}"
         )
-
-
-class Receiver:
-    """Checks CRC and counter continuity per message, as an E2E profile 2 receiver does.
-
-    Only the sequence is checked; whether a message arrives at all (timeouts,
-    staleness) is up to the caller, who knows the cycle times.
-    """
-
-    counts: dict[str, collections.Counter[E2EStatus]]
-
-    def __init__(self, network: Network) -> None:
-        self._by_id = network._by_id
-        self._crc = network.crc
-        self._last: dict[str, int] = {}
-        self.counts = {name: collections.Counter() for name in network.names}
-
-    def decode(self, msg: can.Message) -> Decoded | None:
-        """Decode and E2E-check one frame; ``None`` if its id is not in the network.
-
-        Extended, remote and error frames are never ours (``None``). A frame
-        that is not 8 bytes long is a ``CRC_ERROR`` with no signals. A CRC error
-        leaves the counter history alone, so the next good frame is judged
-        against the last good one.
-        """
-        spec = self._by_id.get(msg.arbitration_id)
-        if spec is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
-            return None
-        name = spec.name
-        data = msg.data
-        if len(data) != _FRAME_BYTES:
-            self.counts[name][E2EStatus.CRC_ERROR] += 1
-            return Decoded(name, {}, E2EStatus.CRC_ERROR, data[1] & 0x0F if len(data) > 1 else 0, 0)
-        counter = data[1] & 0x0F
-        lost = 0
-        if self._crc(bytes(data[1:]), name) != data[0]:
-            status = E2EStatus.CRC_ERROR
-        else:
-            last = self._last.get(name)
-            self._last[name] = counter
-            if last is None:
-                status = E2EStatus.OK  # first frame: nothing to compare with
-            else:
-                delta = (counter - last) & 0x0F
-                if delta == 1:
-                    status = E2EStatus.OK
-                elif delta == 0:
-                    status = E2EStatus.COUNTER_REPEATED
-                else:
-                    status = E2EStatus.COUNTER_SKIPPED
-                    lost = delta - 1
-        signals = spec.message.decode(data, decode_choices=False, scaling=True)
-        del signals[_CRC], signals[_COUNTER]
-        self.counts[name][status] += 1
-        return Decoded(name, signals, status, counter, lost)  # type: ignore[arg-type]
 
 
 def _limits(signal: cantools.database.Signal, where: str) -> tuple[float, float]:

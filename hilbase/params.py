@@ -84,7 +84,11 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     obj = cls(**kwargs)
     check = getattr(obj, "check", None)
     if check is not None:
-        check()
+        try:
+            check()
+        except UserError as e:  # a table used in several places names its keys without the table
+            table = prefix.rstrip(".")
+            raise UserError(str(e) if not table or f"'{prefix}" in str(e) else f"{table}: {e}") from None
     return obj
 
 

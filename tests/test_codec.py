@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc import DEFAULT_DBC, Decoded, E2EStatus, Network, NetworkError, Receiver, Transmitter
+from dbc import DEFAULT_DBC, Decoded, Integrity, Network, NetworkError, Transmitter
 from hilbase.errors import UserError
 
 # name: (frame id, sender, cycle ms, E2EDataID, receivers)
@@ -176,20 +176,19 @@ def test_unreadable_dbc_is_one_line_network_error(tmp_path, content):
 @given(data=st.data())
 def test_round_trip_every_message(name, data):
     values = {s.name: data.draw(grid_value(s), label=s.name) for s in settable(name)}
-    tx, rx = NET.transmitter(), NET.receiver()
-    decoded = rx.decode(tx.encode(name, values))
-    assert decoded.ok and decoded.status is E2EStatus.OK and decoded.name == name
+    decoded = NET.decode(NET.transmitter().encode(name, values))
+    assert decoded.ok and decoded.integrity is Integrity.OK and decoded.name == name
     assert decoded.signals.keys() == values.keys()
     for signal in settable(name):
         assert decoded.signals[signal.name] == pytest.approx(values[signal.name], abs=signal.scale / 2)
 
 
 def test_range_bounds_round_trip(net):
-    tx, rx = net.transmitter(), net.receiver()
+    tx = net.transmitter()
     for name in NAMES:
         for pick in ("minimum", "maximum"):
             values = {s.name: getattr(s, pick) for s in settable(name)}
-            decoded = rx.decode(tx.encode(name, values))
+            decoded = net.decode(tx.encode(name, values))
             assert decoded.ok
             for signal in settable(name):
                 assert decoded.signals[signal.name] == pytest.approx(values[signal.name], abs=signal.scale / 2)
@@ -204,7 +203,7 @@ def test_encoded_frame_is_standard_8_byte_with_timestamp(net):
 
 
 def test_missing_signals_default_to_zero_or_the_minimum(net):
-    decoded = net.receiver().decode(net.transmitter().encode("DRIVER_INPUTS", {"MainSwitch": 1}))
+    decoded = net.decode(net.transmitter().encode("DRIVER_INPUTS", {"MainSwitch": 1}))
     assert decoded.signals["MainSwitch"] == 1
     assert decoded.signals["SetSpeedRequest"] == 0
     assert decoded.signals["TimeGapSetting"] == pytest.approx(0.8)  # 0 s is outside [0.8, 3]
@@ -220,12 +219,12 @@ def test_missing_signals_default_to_zero_or_the_minimum(net):
         ("DRIVER_INPUTS", "TimeGapSetting", 0.1, 0.8),
         ("RADAR_OBJ_2", "LateralOffset", 30.0, 20.0),
         ("CAMERA_OBJ_1", "Class", 7, 5),
-        ("ACC_STATUS", "AccelRequest", -35.0, -20.0),
+        ("ACC_STATUS", "AccelRequest", -35.0, -10.0),
         ("ACC_STATUS", "DesiredGap", 500.0, 200.0),
     ],
 )
 def test_out_of_range_values_are_clamped(net, name, signal, value, clamped):
-    decoded = net.receiver().decode(net.transmitter().encode(name, {signal: value}))
+    decoded = net.decode(net.transmitter().encode(name, {signal: value}))
     assert decoded.ok
     assert decoded.signals[signal] == pytest.approx(clamped)
 
@@ -251,10 +250,10 @@ def test_transmitter_of_a_node_sends_only_its_messages(net):
     with pytest.raises(NetworkError, match="RADAR_OBJ_1.*RADAR"):
         ecu.encode("RADAR_OBJ_1", {"Range": 10.0})
     for name in ("ACC_THROTTLE", "ACC_BRAKE", "ACC_STATUS"):
-        assert net.receiver().decode(ecu.encode(name, {})).ok
+        assert net.decode(ecu.encode(name, {})).ok
     with pytest.raises(NetworkError, match="unknown node 'ECU'"):
         net.transmitter(node="ECU")
-    assert isinstance(ecu, Transmitter) and isinstance(net.receiver(), Receiver)
+    assert isinstance(ecu, Transmitter)
 
 
 # -- E2E: CRC --------------------------------------------------------------
@@ -271,107 +270,74 @@ def test_any_flipped_payload_bit_is_a_crc_error(name, frames_before, byte, bit):
     tx = NET.transmitter()
     for _ in range(frames_before):  # vary the counter, hence the data ID
         tx.encode(name, {})
-    decoded = NET.receiver().decode(flipped(tx.encode(name, {}), byte, 1 << bit))
-    assert decoded.status is E2EStatus.CRC_ERROR and not decoded.ok and decoded.lost == 0
+    decoded = NET.decode(flipped(tx.encode(name, {}), byte, 1 << bit))
+    assert decoded.integrity is Integrity.CRC_ERROR and not decoded.ok
 
 
 def test_every_wrong_crc_byte_is_a_crc_error(net):
     msg = net.transmitter().encode("ACC_STATUS", {"Mode": 2, "SetSpeed": 25.0})
-    rx = net.receiver()
     for mask in range(1, 256):
-        assert rx.decode(flipped(msg, 0, mask)).status is E2EStatus.CRC_ERROR
-    assert rx.counts["ACC_STATUS"][E2EStatus.CRC_ERROR] == 255
-    assert rx.decode(msg).ok  # counter history untouched by the bad frames: first good frame
+        assert net.decode(flipped(msg, 0, mask)).integrity is Integrity.CRC_ERROR
+    assert net.decode(msg).ok
 
 
 def test_frame_under_another_id_is_a_crc_error(net):
     """The per-message data IDs catch a payload masquerading as another message."""
     msg = net.transmitter().encode("RADAR_OBJ_1", {"Range": 40.0, "Valid": 1})
     masquerade = can.Message(arbitration_id=net.frame_id("RADAR_OBJ_2"), data=msg.data, is_extended_id=False)
-    assert net.receiver().decode(masquerade).status is E2EStatus.CRC_ERROR
+    assert net.decode(masquerade).integrity is Integrity.CRC_ERROR
 
 
 def test_short_frame_is_a_crc_error(net):
     msg = can.Message(arbitration_id=0x100, data=b"\x00\x01\x02", is_extended_id=False)
-    decoded = net.receiver().decode(msg)
-    assert decoded.status is E2EStatus.CRC_ERROR and decoded.signals == {}
+    decoded = net.decode(msg)
+    assert decoded.integrity is Integrity.CRC_ERROR and decoded.signals == {}
 
 
-# -- E2E: counter ----------------------------------------------------------
+# -- values outside the DBC: intact frames a receiver must not use ------------
 
 
-def sequence(net: Network, name: str, n: int) -> list[can.Message]:
-    tx = net.transmitter()
-    return [tx.encode(name, {}) for _ in range(n)]
+def _raw_beyond(signal) -> int | None:
+    """A raw value that decodes outside [minimum, maximum], if the signal's bits can carry one."""
+    lo_raw = -(1 << (signal.length - 1)) if signal.is_signed else 0
+    hi_raw = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
+    for raw in (hi_raw, lo_raw):
+        phys = raw * signal.scale + signal.offset
+        if phys > signal.maximum + signal.scale or phys < signal.minimum - signal.scale:
+            return raw
+    return None
 
 
-def test_counter_wraps_15_to_0(net):
-    rx = net.receiver()
-    decoded = [rx.decode(m) for m in sequence(net, "WHEEL_SPEEDS", 40)]
-    assert [d.counter for d in decoded[:18]] == [*range(16), 0, 1]
-    assert all(d.ok and d.lost == 0 for d in decoded)
-    assert rx.counts["WHEEL_SPEEDS"] == {E2EStatus.OK: 40}
+BEYOND = [(m.name, s.name) for m in NET.db.messages for s in m.signals
+          if s.name not in ("CRC", "Counter") and _raw_beyond(s) is not None]
 
 
-def test_dropped_frame_is_counter_skipped(net):
-    frames = sequence(net, "VEHICLE_STATE", 4)
-    rx = net.receiver()
-    assert rx.decode(frames[0]).ok
-    skipped = rx.decode(frames[2])
-    assert (skipped.status, skipped.lost, skipped.counter) == (E2EStatus.COUNTER_SKIPPED, 1, 2)
-    assert rx.decode(frames[3]).ok  # resynchronised
+@pytest.mark.parametrize(("name", "signal"), BEYOND)
+def test_a_raw_value_beyond_the_dbc_range_with_a_good_crc_is_out_of_range(net, name, signal):
+    message = net.message(name)
+    sig = message.get_signal_by_name(signal)
+    good = net.transmitter().encode(name, {})
+    raw = message.decode(good.data, decode_choices=False, scaling=False)
+    raw[signal] = _raw_beyond(sig)
+    data = bytearray(message.encode(raw, scaling=False, strict=False))
+    data[0] = net.crc(bytes(data[1:]), name)
+    decoded = net.decode(can.Message(arbitration_id=good.arbitration_id, data=data, is_extended_id=False))
+    assert decoded.integrity is Integrity.OUT_OF_RANGE and not decoded.ok
 
 
-@pytest.mark.parametrize("dropped", [2, 5, 14])
-def test_lost_counts_the_dropped_frames_across_the_wrap(net, dropped):
-    frames = sequence(net, "ACC_THROTTLE", 30)
-    rx = net.receiver()
-    for m in frames[:12]:
-        rx.decode(m)
-    decoded = rx.decode(frames[12 + dropped])
-    assert (decoded.status, decoded.lost) == (E2EStatus.COUNTER_SKIPPED, dropped)
-
-
-def test_resent_frame_is_counter_repeated(net):
-    frames = sequence(net, "DRIVER_INPUTS", 3)
-    rx = net.receiver()
-    rx.decode(frames[0])
-    assert rx.decode(frames[1]).ok
-    repeated = rx.decode(frames[1])
-    assert (repeated.status, repeated.lost, repeated.ok) == (E2EStatus.COUNTER_REPEATED, 0, False)
-    assert rx.decode(frames[2]).ok
-    assert rx.counts["DRIVER_INPUTS"] == {E2EStatus.OK: 3, E2EStatus.COUNTER_REPEATED: 1}
-
-
-def test_crc_error_does_not_advance_the_counter(net):
-    frames = sequence(net, "RADAR_OBJ_4", 3)
-    rx = net.receiver()
-    assert rx.decode(frames[0]).ok
-    assert rx.decode(flipped(frames[1], 3, 0x10)).status is E2EStatus.CRC_ERROR
-    after = rx.decode(frames[2])
-    assert (after.status, after.lost) == (E2EStatus.COUNTER_SKIPPED, 1)  # frame 1's content never arrived
-
-
-def test_counters_are_per_message(net):
-    tx, rx = net.transmitter(), net.receiver()
-    for _ in range(3):
-        for name in ("RADAR_OBJ_1", "RADAR_OBJ_2"):
-            assert rx.decode(tx.encode(name, {})).ok
-    assert rx.counts["RADAR_OBJ_1"][E2EStatus.OK] == 3
-    assert rx.counts["CAMERA_OBJ_1"][E2EStatus.OK] == 0
+def test_most_signals_can_carry_values_beyond_their_range():
+    assert len(BEYOND) > 30  # the check above is not vacuous
 
 
 def test_foreign_frames_are_ignored(net):
-    rx = net.receiver()
-    assert rx.decode(can.Message(arbitration_id=0x7E0, data=bytes(8), is_extended_id=False)) is None
+    assert net.decode(can.Message(arbitration_id=0x7E0, data=bytes(8), is_extended_id=False)) is None
     good = net.transmitter().encode("ACC_STATUS", {})
     extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True)
-    assert rx.decode(extended) is None
-    assert sum(rx.counts["ACC_STATUS"].values()) == 0
+    assert net.decode(extended) is None
 
 
 def test_decoded_is_immutable(net):
-    decoded = net.receiver().decode(net.transmitter().encode("ACC_BRAKE", {}))
+    decoded = net.decode(net.transmitter().encode("ACC_BRAKE", {}))
     assert isinstance(decoded, Decoded)
     with pytest.raises(AttributeError):
-        decoded.status = E2EStatus.CRC_ERROR  # type: ignore[misc]
+        decoded.integrity = Integrity.CRC_ERROR  # type: ignore[misc]
