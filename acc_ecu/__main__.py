@@ -2,44 +2,53 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import click
 
 from acc_ecu.node import EcuNode
 from acc_ecu.params import load_params
 from acc_ecu.runtime import run
+from acc_ecu.tick import tick_option
 from dbc import Network
 from dbc.bus import open_bus, resolve
 from hilbase.cli import bus_options, run_command, user_errors
+from hilbase.lifeline import watch_parent
+from hilbase.usage import Usage, write_json
+
+LATE_TICK_S = 0.005  # a tick starting this late is logged with its time (to line faults up with host stalls)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @bus_options
-@click.option("--tick-ms", type=click.IntRange(10, 20), default=10, show_default=True,
-              help="ECU tick period in ms (10-20).")
+@tick_option
 @click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
               help="TOML calibration file (tables mirror acc_ecu.params).")
 @click.option("--controller", default=None, help="Upper controller (overrides the calibration).")
 @click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds (default: run until killed).")
 @click.option("--stats-out", type=click.Path(dir_okay=False), default=None,
-              help="Write tick timing statistics as JSON here on exit.")
+              help="Write tick timing, supervision and bus statistics as JSON here on exit.")
 @user_errors
-def main(interface, channel, bitrate, tick_ms, params_path, controller, dbc_path, duration, stats_out):
+def main(interface, channel, bitrate, tick_s, params_path, controller, dbc_path, duration, stats_out):
     """Run the ACC ECU: read sensor frames, run the stack every tick, send actuator and status frames."""
+    watch_parent()
+    usage = Usage()
     params = load_params(params_path, controller)
     network = Network.load(dbc_path)
     bus = open_bus(resolve(interface, channel, bitrate))
-    node = EcuNode(network, params, tick_ms / 1000.0, design_all_up_front=True)
+    node = EcuNode(network, params, tick_s, design_all_up_front=True)
     try:
         stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True))
     finally:
         bus.shutdown()
     summary = stats.summary()
     if stats_out:
-        Path(stats_out).write_text(json.dumps(summary, indent=2))
+        node_stats = getattr(bus, "stats", None)
+        write_json(stats_out, {
+            "tick": summary,
+            "late_ticks": [{"epoch_s": t, "late_ms": late * 1e3} for t, late in stats.late_episodes(LATE_TICK_S)],
+            "supervision": node.supervision_summary(),
+            "bus": node_stats.summary() if hasattr(node_stats, "summary") else None,
+            "usage": usage.summary()})
     click.echo(f"ecu: {summary['ticks']} ticks, period {summary['period_mean_ms']:.3f} ms, "
                f"jitter p99 {summary['jitter_p99_ms']:.3f} ms, overruns {summary['overruns']}", err=True)
 

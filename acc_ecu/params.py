@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from acc_ecu.plausibility import PlausibilityParams
+from dbc.e2e import SupervisionParams
 from hilbase import params as hparams
 from hilbase.params import param
 
@@ -456,13 +458,6 @@ class PerceptionParams:
 
 
 @dataclass(frozen=True)
-class TimeoutParams:
-    """Input supervision: an input older than this many cycle times is stale."""
-
-    stale_cycles: float = param(3.0, 1.0, 20.0, "-", "age limit, in the frame's own cycle times")
-
-
-@dataclass(frozen=True)
 class EcuParams:
     """The whole ECU calibration."""
 
@@ -486,7 +481,8 @@ class EcuParams:
     throttle: ThrottleParams = field(default_factory=ThrottleParams)
     brake: BrakeParams = field(default_factory=BrakeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
-    timeouts: TimeoutParams = field(default_factory=TimeoutParams)
+    supervision: SupervisionParams = field(default_factory=SupervisionParams)
+    plausibility: PlausibilityParams = field(default_factory=PlausibilityParams)
 
     def check(self) -> None:
         from acc_ecu.upper import REGISTRY

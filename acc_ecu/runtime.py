@@ -1,10 +1,11 @@
 """The real-time ECU: a fixed tick against absolute deadlines around :class:`EcuNode`.
 
 Each tick drains every frame that arrived since the last one, runs the stack and
-sends the frames that are due. The node sees the tick's deadline as "now", both
-for the age of what it received (stamped at the drain) and for its send
-schedule: input ages are then whole ticks, exactly as in SIL, and lateness of
-the wake-up cannot make a due frame look early.
+sends the frames that are due. The node's clock is the supervision clock (see
+:mod:`acc_ecu.node`): ticks executed times the tick. It equals the tick's
+deadline while the ECU keeps time; after a stall the slots the ECU missed are
+not counted, so its inputs are not aged by time it could not look at them.
+Input ages are whole ticks, exactly as in SIL.
 """
 
 from __future__ import annotations
@@ -19,16 +20,18 @@ from hilbase.ticker import StopFlag, Ticker, TickStats
 
 def run(bus: can.BusABC, node: EcuNode, duration_s: float | None = None,
         on_ready=None) -> TickStats:
-    """Run until stopped (or for ``duration_s``); return the tick statistics."""
+    """Run until stopped (or for ``duration_s`` of wall time); return the tick statistics."""
     flag = StopFlag()
     ticker = Ticker(node.tick_s)
     if on_ready is not None:
         on_ready()
+    ticks = 0
     while not flag.stop:
         t = ticker.wait()
         if duration_s is not None and t >= duration_s:
             break
-        now = ticker.t0 + t
+        now = ticks * node.tick_s
+        ticks += 1
         while (msg := bus.recv(0.0)) is not None:
             node.receive(msg, now)
         for frame in node.tick(now, time.time()):

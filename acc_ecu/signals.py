@@ -30,14 +30,17 @@ class FaultReason(enum.IntEnum):
 
     NONE = 0
     INPUT_MISSING = 1
-    INPUT_STALE = 2
+    INPUT_STALE = 2    # lost: no good frame within its timeout
     E2E_CRC = 3
-    E2E_COUNTER = 4
-    IMPLAUSIBLE = 5
+    E2E_REPEATED = 4   # the counter stands still: a frozen sender
+    IMPLAUSIBLE = 5    # intact frames whose content contradicts another input
+    E2E_SEQUENCE = 6   # counter jumps: a replayed frame or a second sender on the id
+    OUT_OF_RANGE = 7   # a value outside its DBC range
+    ID_CONFLICT = 8    # another node sends one of the ECU's own frames
 
 
 class FaultSource(enum.IntEnum):
-    """Raw values of ACC_STATUS.FaultSource: which input group failed."""
+    """Raw values of ACC_STATUS.FaultSource: which input group failed (or is degraded)."""
 
     NONE = 0
     VEHICLE_STATE = 1
@@ -45,6 +48,8 @@ class FaultSource(enum.IntEnum):
     DRIVER = 3
     RADAR = 4
     CAMERA = 5
+    ACTUATORS = 6   # the brake does not do what the ECU asks, or brakes unasked
+    OWN_FRAMES = 7  # ACC_THROTTLE, ACC_BRAKE or ACC_STATUS from another sender
 
 
 @dataclass(frozen=True, slots=True)

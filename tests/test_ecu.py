@@ -10,7 +10,7 @@ from acc_ecu.params import EcuParams
 from acc_ecu.signals import FaultReason, FaultSource, Mode
 from acc_ecu.upper.lqr import lqr_gain
 from acc_ecu.upper.model import discrete
-from dbc import E2EStatus
+from dbc.e2e import Check
 from hilbase import params as hparams
 from hilbase.errors import UserError
 
@@ -77,8 +77,7 @@ def ecu_and_tx(network):
 
 
 def _status(network, frames):
-    rx = network.receiver()
-    return [rx.decode(f).signals for f in frames if network.name_of(f.arbitration_id) == "ACC_STATUS"][-1]
+    return [network.decode(f).signals for f in frames if network.name_of(f.arbitration_id) == "ACC_STATUS"][-1]
 
 
 def test_missing_inputs_fault_and_fresh_inputs_engage(network, ecu_and_tx):
@@ -124,8 +123,8 @@ def test_frames_failing_their_crc_are_not_used(network, ecu_and_tx):
     bad.data[3] ^= 0x01                              # ... corrupted on the wire
     ecu.receive(bad, 0.02)
     assert ecu.inputs(0.02).radar[0].range_m == pytest.approx(30.0)
-    assert ecu.rx.counts["RADAR_OBJ_1"][E2EStatus.CRC_ERROR] == 1
-    # If the corrupted frames keep coming, the input goes stale and the fault names the CRC.
+    assert ecu.monitors["RADAR_OBJ_1"].counts[Check.CRC_ERROR] == 1
+    # If the corrupted frames keep coming, the input is invalid and the fault names the CRC.
     t = 0.02
     while t < 0.3:
         for f in _sensor_frames(network, tx):
@@ -168,9 +167,9 @@ def test_a_frozen_sender_repeating_its_counter_is_a_fault(network, ecu_and_tx):
             ecu.receive(f, t)
         ecu.tick(t)
         t = round(t + TICK, 6)
-    assert ecu.rx.counts["RADAR_OBJ_1"][E2EStatus.COUNTER_REPEATED] > 30
+    assert ecu.monitors["RADAR_OBJ_1"].counts[Check.REPEATED] > 30
     o = ecu.last_outputs
-    assert (o.mode, o.fault, o.fault_source) == (Mode.FAULT, FaultReason.E2E_COUNTER, FaultSource.RADAR)
+    assert (o.mode, o.fault, o.fault_source) == (Mode.FAULT, FaultReason.E2E_REPEATED, FaultSource.RADAR)
     assert o.take_over_request  # it was engaged when the fault hit
 
 
