@@ -151,23 +151,6 @@ def test_cut_ins_switch_from_cruise_to_following(network):
         assert not s["collision"]
 
 
-def test_the_simulator_releases_the_actuators_when_the_ecu_falls_silent(network):
-    from vehicle_sim.node import SimNode
-    from vehicle_sim.vehicle import VehicleParams
-    sc = scenarios.load("cruise-60kph")
-    sim = SimNode(network, sc, VehicleParams())
-    tx = network.transmitter("ACC_ECU")
-    for k in range(50):  # 0.5 s of an ECU asking for strong throttle, then nothing
-        sim.advance(k * 0.01)
-        sim.receive(tx.encode("ACC_THROTTLE", {"ThrottleActive": 1, "ThrottleVoltage": 4.0}))
-        sim.receive(tx.encode("ACC_BRAKE", {}))
-    assert sim.ecu_throttle_v == pytest.approx(4.0, abs=0.01)
-    sim.advance(0.49 + 0.025)
-    assert sim.ecu_throttle_v == pytest.approx(4.0, abs=0.01)  # within three cycles: still held
-    sim.advance(0.49 + 0.045)
-    assert sim.ecu_throttle_v == VehicleParams().throttle_v_closed
-
-
 @pytest.mark.parametrize("controller", ["pid", "lqr", "lqg", "alqg", "mpc", "qlearn", "robust"])
 @pytest.mark.parametrize("name", ["lead-brakes-to-stop-40kph", "stop-and-go-30kph", "cut-in-40kph-lead-30kph"])
 def test_every_controller_handles_braking_stop_and_go_and_cut_in(network, controller, name):

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import time
 
 import click
 
 from dbc import Network
 from dbc.bus import open_bus, resolve
 from hilbase.cli import bus_options, run_command, user_errors
+from hilbase.lifeline import watch_parent
 from hilbase.ticker import StopFlag
+from hilbase.usage import Usage, write_json
 from vehicle_sim import scenario as scenarios
 from vehicle_sim import truth
 from vehicle_sim.node import SimNode
@@ -24,10 +27,14 @@ from vehicle_sim.vehicle import load_vehicle
 @click.option("--no-noise", is_flag=True, help="Switch sensor noise off whatever the scenario says.")
 @click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
 @click.option("--truth-out", type=click.Path(dir_okay=False), default=None,
-              help="Write the ground truth (.npz) here at the end.")
+              help="Write the ground truth (.npz) here at the end (also when stopped early).")
+@click.option("--stats-out", type=click.Path(dir_okay=False), default=None,
+              help="Write the loop's timing, the actuators' supervision and bus statistics as JSON here on exit.")
 @user_errors
-def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path, truth_out):
+def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path, truth_out, stats_out):
     """Simulate the vehicle and its traffic in real time, closing the loop with an ECU over CAN."""
+    watch_parent()
+    usage = Usage()
     sc = scenarios.load(scenario_name)
     if no_noise:
         sc = sc.without_noise()
@@ -36,15 +43,21 @@ def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path
     node = SimNode(network, sc, veh)
     bus = open_bus(resolve(interface, channel, bitrate))
     flag = StopFlag()
+    t0 = time.monotonic()
     try:
         stats = run(bus, node, lambda: flag.stop)
     finally:
         bus.shutdown()
     if truth_out:
         truth.save(truth_out, *node.truth())
-    s = stats.summary()
-    click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, loop jitter p99 {s['jitter_p99_ms']:.3f} ms, "
-               f"overruns {s['overruns']}", err=True)
+    if stats_out:
+        node_stats = getattr(bus, "stats", None)
+        write_json(stats_out, {"loop": stats.summary(time.monotonic() - t0), "t_end_s": node.t_s,
+                               "finished": node.finished, "supervision": node.supervision_summary(),
+                               "bus": node_stats.summary() if hasattr(node_stats, "summary") else None,
+                               "usage": usage.summary()})
+    click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, {stats.wakes} wakes, "
+               f"{len(stats.late)} late by more than 5 ms", err=True)
 
 
 if __name__ == "__main__":

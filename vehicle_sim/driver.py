@@ -7,9 +7,11 @@ true`` in the scenario is a press of Set at t = 0.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from vehicle_sim.scenario import PRESS_S, DriverEvent, Scenario
+from vehicle_sim.scenario import PRESS_S, DriverEvent, Scenario, TakeOverParams
+from vehicle_sim.vehicle import VehicleParams
 
 BUTTON_SIGNAL = {"set": "SetButton", "resume": "ResumeButton", "cancel": "CancelButton"}
 
@@ -59,3 +61,38 @@ class Driver:
     def pedals(self, t_s: float) -> Pedals:
         _, _, _, _, brake, accel = self._state(t_s)
         return Pedals(brake, accel)
+
+
+class TakeOver:
+    """A driver who, ``reaction_s`` after ACC became unavailable, brakes as hard as the lead ahead needs.
+
+    Not a full driver model: enough that a fault in a critical moment is judged
+    with the driver the standard relies on, not against an empty seat.
+    """
+
+    def __init__(self, p: TakeOverParams, vehicle: VehicleParams):
+        self.p, self.vehicle = p, vehicle
+        self.noticed_s: float | None = None
+        self.reason: str | None = None
+
+    def notice(self, t_s: float, reason: str | None) -> None:
+        if reason is not None and self.noticed_s is None and self.p.takes_over:
+            self.noticed_s, self.reason = t_s, reason
+
+    @property
+    def from_s(self) -> float:
+        """When the driver's foot is on the brake pedal, if need be (inf: not taken over)."""
+        return math.inf if self.noticed_s is None else self.noticed_s + self.p.reaction_s
+
+    def brake_bar(self, gap_m: float, closing_mps: float, v_mps: float) -> float:
+        """Pedal pressure once taken over: hold at a stop, brake for the lead when it is near, else none."""
+        veh, p = self.vehicle, self.p
+        if v_mps < 0.1:
+            return veh.driver_brake_bar
+        near = math.isfinite(gap_m) and (gap_m < p.time_gap_s * v_mps
+                                         or (closing_mps > 0.0 and gap_m < p.ttc_s * closing_mps))
+        if not near:
+            return 0.0
+        need = closing_mps ** 2 / (2.0 * max(gap_m - 2.0, 0.5)) if closing_mps > 0.0 else 0.0
+        bar = (need + p.margin_mps2) * veh.mass_kg / veh.brake_force_per_bar_n
+        return min(max(bar, veh.driver_brake_bar), veh.brake_pressure_max_bar)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from hilbase.errors import UserError
-from hilbase.params import from_mapping, read_toml
+from hilbase.params import from_mapping, param, read_toml
 from vehicle_sim.sensors import SensorNoise
 
 LANES = (-1, 0, 1)
@@ -62,6 +62,17 @@ class DriverEvent:
 
 
 @dataclass(frozen=True)
+class TakeOverParams:
+    """What the driver does once told ACC is unavailable (a scenario's ``[driver]`` table)."""
+
+    takes_over: bool = True
+    reaction_s: float = param(1.2, 0.2, 5.0, "s", "from 'ACC unavailable' on the display to the driver braking")
+    ttc_s: float = param(4.0, 1.0, 10.0, "s", "having taken over, the driver brakes below this time to collision ...")
+    time_gap_s: float = param(0.8, 0.3, 3.0, "s", "... or below this time gap to the vehicle ahead")
+    margin_mps2: float = param(1.0, 0.0, 5.0, "m/s^2", "braking this much harder than stopping 2 m behind needs")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     description: str
@@ -75,6 +86,7 @@ class Scenario:
     seed: int
     vehicle: str | None = None
     sensor_noise: SensorNoise = SensorNoise()
+    takeover: TakeOverParams = TakeOverParams()
 
     def grade_at(self, t_s: float) -> float:
         return float(np.interp(t_s, self.grade_t_s, self.grade))
@@ -232,12 +244,15 @@ def parse(data: dict, source: str) -> Scenario:
         sigmas = {k: v for k, v in sensors.data.items() if k not in sensors.used}
         sensor_noise = from_mapping(SensorNoise, sigmas, "sensors.")
         sensors.used.update(sigmas)
+        driver = top.table("driver", required=False)
+        takeover = from_mapping(TakeOverParams, driver.data, "driver.")
+        driver.used.update(driver.data)
         vehicle = top.string("vehicle", required=False, default=None)
         top.done()
     except UserError as e:
         raise UserError(f"{source}: {e}") from None
     return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle,
-                    sensor_noise)
+                    sensor_noise, takeover)
 
 
 def _builtin_dir():

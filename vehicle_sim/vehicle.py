@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
@@ -21,6 +21,7 @@ from typing import NamedTuple
 from hilbase import params as hparams
 from hilbase.errors import UserError
 from hilbase.params import param
+from vehicle_sim.actuators import ActuatorParams
 
 G_MPS2 = 9.80665
 
@@ -50,6 +51,7 @@ class VehicleParams:
     brake_pressure_max_bar: float = param(160.0, 10.0, 250.0, "bar", "largest line pressure")
     driver_brake_bar: float = param(60.0, 0.0, 200.0, "bar", "pressure when the driver presses the pedal")
     length_m: float = param(4.7, 2.0, 20.0, "m", "body length (for the world, not the dynamics)")
+    actuators: ActuatorParams = field(default_factory=ActuatorParams)
 
 
 class VehicleState(NamedTuple):
