@@ -8,12 +8,15 @@ from pathlib import Path
 import click
 
 from acc_ecu.params import load_params
+from acc_ecu.tick import tick_option
 from acc_ecu.upper import REGISTRY
 from calibration import identify as throttle_id
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
-from dbc.bus import resolve, serve
+from dbc.bus import resolve
+from embedded_bus.__main__ import bus_server_options
+from embedded_bus.__main__ import start as start_bus
 from hilbase import params as hparams
 from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.errors import UserError
@@ -29,7 +32,7 @@ def main():
 @main.command()
 @click.option("--scenario", default="lead-sinusoidal-noisy", show_default=True,
               help="Built-in scenario name (see 'acc-hil scenarios') or a TOML path.")
-@click.option("--tick-ms", type=click.IntRange(10, 20), default=10, show_default=True, help="ECU tick (10-20 ms).")
+@tick_option
 @bus_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder (default runs/<timestamp>-<scenario>/).")
@@ -44,18 +47,27 @@ def main():
               help="CAN trace format: Vector BLF, Vector ASC or candump log.")
 @click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
 @user_errors
-def run(scenario, tick_ms, interface, channel, bitrate, out_dir, as_json, sil, controller, params_path, vehicle,
+def run(scenario, tick_s, interface, channel, bitrate, out_dir, as_json, sil, controller, params_path, vehicle,
         no_noise, trace_format, dbc_path):
-    """Run a closed-loop scenario: real time over a CAN bus by default, or --sil."""
+    """Run a closed-loop scenario: real time over a CAN bus by default, or --sil.
+
+    Exit status: 0 clean; 1 a collision, an ECU fault the scenario did not inject, or a run that could not
+    complete (partial results kept); 2 bad input; 130/143 stopped by Ctrl-C/SIGTERM (partial results kept).
+    """
     if sil and (interface or channel or bitrate):
         raise UserError("--sil runs in one process without a bus; drop -i/-c/-b, or drop --sil")
     spec = resolve(interface, channel, bitrate)
     try:
-        summary = execute(RunRequest(scenario, tick_ms, spec, out_dir, sil, controller, params_path, vehicle,
-                                     no_noise, trace_format, dbc_path))
+        result = execute(RunRequest(scenario=scenario, tick_s=tick_s, bus=spec, out_dir=out_dir, sil=sil,
+                                    controller=controller, params_path=params_path, vehicle=vehicle,
+                                    no_noise=no_noise, trace_format=trace_format, dbc_path=dbc_path))
     except KeyboardInterrupt:
         raise SystemExit(130) from None
-    click.echo(json.dumps(summary, indent=2) if as_json else human(summary) + f"\n  results in {summary['out_dir']}")
+    s = result.summary
+    click.echo(json.dumps(s, indent=2) if as_json else human(s) + f"\n  results in {s['out_dir']}")
+    if result.message:
+        click.echo(result.message, err=True)
+    return result.exit_status
 
 
 @main.command()
@@ -82,12 +94,11 @@ def compare(controllers, scenario_names, noise, params_path, out_dir, as_json):
 
 
 @main.command()
-@click.option("--host", default="127.0.0.1", show_default=True, help="Address to bind (loopback unless you mean it).")
-@click.option("--port", type=click.IntRange(0, 65535), default=0, show_default=True, help="TCP port; 0 = a free one.")
+@bus_server_options
 @user_errors
-def bus(host, port):
-    """Start the embedded CAN bus alone; prints the channel to pass with -i remote -c."""
-    serve(host, port)
+def bus(host, port, bitrate, queue_depth, stats_out):
+    """Start the embedded CAN bus alone; prints the channel to pass with -i embedded -c."""
+    start_bus(host, port, bitrate, queue_depth, stats_out)
 
 
 @main.command()
@@ -116,8 +127,7 @@ def list_scenarios():
               help="Relay amplitude d, throttle % either side of the throttle holding the speed (0-50; default: "
                    "90 % of the room that throttle leaves to closed or full throttle, at most 10 %).")
 @click.option("--vehicle", default=None, help="Built-in vehicle name or vehicle TOML path.")
-@click.option("--tick-ms", type=click.IntRange(*throttle_id.TICK_RANGE_MS), default=10, show_default=True,
-              help="ECU tick (10-20 ms).")
+@tick_option
 @click.option("--duration-s", type=click.FloatRange(*throttle_id.DURATION_RANGE_S),
               default=throttle_id.DEFAULT_DURATION_S, show_default=True,
               help="Experiment length, the 5 s settle phase and 2 s transient included.")
@@ -129,7 +139,7 @@ def list_scenarios():
                    "existing calibration file, keeping the rest of it.")
 @click.option("--force", is_flag=True, help="With --write: update an existing file.")
 @user_errors
-def identify_command(speed_kph, relay_pct, vehicle, tick_ms, duration_s, params_path, no_noise, write_path, force):
+def identify_command(speed_kph, relay_pct, vehicle, tick_s, duration_s, params_path, no_noise, write_path, force):
     """Measure the throttle loop's ultimate gain K_u and period T_u by relay feedback in SIL."""
     if force and write_path is None:
         raise UserError("--force goes with --write")
@@ -137,7 +147,7 @@ def identify_command(speed_kph, relay_pct, vehicle, tick_ms, duration_s, params_
     car = load_vehicle(vehicle)
     if write_path is not None:
         throttle_id.check_write_target(write_path, force)
-    ident = throttle_id.identify(car, params, speed_kph, relay_pct, tick_ms, duration_s, not no_noise)
+    ident = throttle_id.identify(car, params, speed_kph, relay_pct, tick_s, duration_s, not no_noise)
     click.echo(throttle_id.report(ident, params.throttle), nl=False)
     if write_path is not None:
         throttle_id.write_table(write_path, ident, force)

@@ -72,7 +72,8 @@ import numpy as np
 from acc_ecu.lower.filters import LowPass1
 from acc_ecu.params import EcuParams, ThrottleParams, VehicleModelParams, load_params
 from calibration.sil import lockstep
-from dbc import E2EStatus, Network
+from acc_ecu.tick import DEFAULT_TICK_S, check_tick
+from dbc import Network
 from hilbase.errors import UserError
 from hilbase.params import from_mapping
 from vehicle_sim import scenario as scenarios
@@ -81,7 +82,6 @@ from vehicle_sim.vehicle import VehicleParams
 
 SPEED_RANGE_KPH = (10.0, 180.0)
 RELAY_MAX_PCT = 50.0
-TICK_RANGE_MS = (10, 20)  # as the ECU allows
 DURATION_RANGE_S = (10.0, 600.0)
 DEFAULT_SPEED_KPH = 50.0
 DEFAULT_DURATION_S = 30.0
@@ -145,7 +145,7 @@ class RelayNode:
 
     def __init__(self, network: Network, params: EcuParams, speed_mps: float, relay_pct: float | None,
                  tick_s: float):
-        self.rx, self.tx = network.receiver(), network.transmitter("ACC_ECU")
+        self.network, self.tx = network, network.transmitter("ACC_ECU")
         self.speed_mps, self.relay_pct, self.tick_s = speed_mps, relay_pct, tick_s
         self.accel_lpf = LowPass1(params.throttle.accel_filter_s, tick_s)
         self.model = params.vehicle_model
@@ -159,8 +159,8 @@ class RelayNode:
         self.u_log: list[float] = []
 
     def receive(self, msg: can.Message, now_s: float) -> None:
-        dec = self.rx.decode(msg)
-        if dec is None or dec.name != "VEHICLE_STATE" or dec.status not in (E2EStatus.OK, E2EStatus.COUNTER_SKIPPED):
+        dec = self.network.decode(msg)  # an instrument, not an ECU: no supervision beyond the CRC
+        if dec is None or dec.name != "VEHICLE_STATE" or not dec.ok:
             return
         self.accel = dec.signals["LongAccel"]
 
@@ -199,7 +199,7 @@ class Identification:
     relay_pct: float
     speed_kph: float
     end_speed_kph: float
-    tick_ms: int
+    tick_s: float
     noise: bool
     vehicle: str
 
@@ -289,23 +289,21 @@ def analyse(t_s: np.ndarray, a_f: np.ndarray, u_pct: np.ndarray, noise_rms: floa
     return Oscillation(ku, tu, amplitude, phase, cycles, cv)
 
 
-def _check_inputs(speed_kph: float, relay_pct: float | None, tick_ms: int, duration_s: float) -> None:
+def _check_inputs(speed_kph: float, relay_pct: float | None, tick_s: float, duration_s: float) -> None:
     lo, hi = SPEED_RANGE_KPH
     if not lo <= speed_kph <= hi:
         raise UserError(f"speed {speed_kph:g} km/h is out of range [{lo:g}, {hi:g}]")
     if relay_pct is not None and not 0.0 < relay_pct <= RELAY_MAX_PCT:
         raise UserError(f"relay amplitude {relay_pct:g} % is out of range (0, {RELAY_MAX_PCT:g}]")
-    if not TICK_RANGE_MS[0] <= tick_ms <= TICK_RANGE_MS[1]:
-        raise UserError(f"tick {tick_ms} ms is out of range [{TICK_RANGE_MS[0]}, {TICK_RANGE_MS[1]}] ms")
+    check_tick(tick_s)
     if not DURATION_RANGE_S[0] <= duration_s <= DURATION_RANGE_S[1]:
         raise UserError(f"duration {duration_s:g} s is out of range [{DURATION_RANGE_S[0]:g}, {DURATION_RANGE_S[1]:g}] s")
 
 
 def run_relay(sim: SimNode, network: Network, params: EcuParams | None = None, relay_pct: float | None = None,
-              tick_ms: int = 10) -> Identification:
+              tick_s: float = DEFAULT_TICK_S) -> Identification:
     """The relay experiment on any simulator node built on :func:`experiment_scenario`."""
     params = params or EcuParams()
-    tick_s = tick_ms / 1000.0
     speed_mps = sim.scenario.ego.initial_speed_mps
     node = RelayNode(network, params, speed_mps, relay_pct, tick_s)
     lockstep(node, sim, tick_s, 0.0)  # the ECU's own SIL loop; its frames and timings are not needed here
@@ -317,17 +315,17 @@ def run_relay(sim: SimNode, network: Network, params: EcuParams | None = None, r
     osc = analyse(t, a_f, u, noise_rms, resolution)
     return Identification(osc.ku_pct_per_mps2, osc.tu_s, osc.amplitude_mps2, osc.phase_deg, osc.cycles,
                           osc.period_cv, noise_rms, node.relay.u0_pct, node.relay.d_pct, speed_mps * 3.6,
-                          sim.state.v_mps * 3.6, tick_ms, sim.scenario.noise, sim.vehicle.p.name)
+                          sim.state.v_mps * 3.6, tick_s, sim.scenario.noise, sim.vehicle.p.name)
 
 
 def identify(vehicle: VehicleParams, params: EcuParams | None = None, speed_kph: float = DEFAULT_SPEED_KPH,
-             relay_pct: float | None = None, tick_ms: int = 10, duration_s: float = DEFAULT_DURATION_S,
+             relay_pct: float | None = None, tick_s: float = DEFAULT_TICK_S, duration_s: float = DEFAULT_DURATION_S,
              noise: bool = True, network: Network | None = None) -> Identification:
     """Run the relay experiment on ``vehicle`` in SIL and measure K_u and T_u (``relay_pct`` None: automatic)."""
-    _check_inputs(speed_kph, relay_pct, tick_ms, duration_s)
+    _check_inputs(speed_kph, relay_pct, tick_s, duration_s)
     network = network or Network.load()
     sim = SimNode(network, experiment_scenario(speed_kph / 3.6, duration_s, noise), vehicle)
-    return run_relay(sim, network, params, relay_pct, tick_ms)
+    return run_relay(sim, network, params, relay_pct, tick_s)
 
 
 def _sig(x: float, digits: int = 4) -> float:
@@ -351,7 +349,7 @@ def range_problem(ident: Identification) -> str | None:
 def toml_table(ident: Identification) -> str:
     """A ``[throttle]`` table with K_u and T_u, a comment saying where they come from."""
     v = throttle_values(ident)
-    return (f"# acc-hil identify: {ident.vehicle} at {ident.speed_kph:g} km/h, tick {ident.tick_ms} ms, sensor noise "
+    return (f"# acc-hil identify: {ident.vehicle} at {ident.speed_kph:g} km/h, tick {ident.tick_s * 1e3:g} ms, sensor noise "
             f"{'on' if ident.noise else 'off'}, relay {ident.relay_pct:.3g} %\n"
             f"[throttle]\n{KU_KEY} = {v[KU_KEY]!r}\n{TU_KEY} = {v[TU_KEY]!r}\n")
 
@@ -361,7 +359,7 @@ def report(ident: Identification, throttle: ThrottleParams) -> str:
     (kp_lo, kp_hi), (ki_lo, ki_hi) = ident.zn_ranges(throttle)
     problem = range_problem(ident)
     lines = [
-        f"throttle loop of {ident.vehicle} at {ident.speed_kph:g} km/h, tick {ident.tick_ms} ms, sensor noise "
+        f"throttle loop of {ident.vehicle} at {ident.speed_kph:g} km/h, tick {ident.tick_s * 1e3:g} ms, sensor noise "
         f"{'on (seed ' + str(SEED) + ')' if ident.noise else 'off'}",
         f"  relay +/-{ident.relay_pct:.3g} % around {ident.u0_pct:.2f} % throttle: {ident.cycles} cycles, period "
         f"std/mean {ident.period_cv:.2f}, phase {ident.phase_deg:.0f} deg",

@@ -1,27 +1,72 @@
-"""A real-time run: bus server, ECU and simulator as separate OS processes.
+"""A real-time run: bus server, ECU and simulator as separate OS processes, watched to the end.
 
-This process only watches: it logs every frame from its own bus connection,
-waits for the ECU's first status frame before starting the simulator (so the
-driver's t = 0 Set press is not lost), and stops every child on the way out,
-Ctrl-C included.
+This process logs every frame from its own bus connection (to disk at least
+every 0.5 s, :mod:`calibration.tracefile`), waits for the ECU's first status
+frame before starting the simulator (so the driver's t = 0 Set press is not
+lost), then watches: a child that dies ends the run within ``WATCH_S`` with a
+line naming it and how it ended, and the others are stopped. Ctrl-C and SIGTERM
+stop the run the same way. Every child holds a lifeline
+(:mod:`hilbase.lifeline`): if this process is killed outright, they stop by
+themselves within a second, and the trace on disk is readable up to the last
+flush.
 """
 
 from __future__ import annotations
 
+import select
 import signal
 import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
+from calibration.tracefile import TraceWriter
 from dbc import Network
-from dbc.bus import BusSpec, open_bus
+from dbc.bus import EMBEDDED, BusSpec, open_bus
 from hilbase.errors import UserError
+from hilbase.lifeline import Lifeline, exited_by
 
-READY_TIMEOUT_S = 15.0
+READY_TIMEOUT_S = 60.0   # the ECU designs its controllers before its first tick: seconds on a slow PC
+WATCH_S = 0.1
+STOP_TIMEOUT_S = 5.0
+
+
+class Interrupted(Exception):
+    """The user stopped the run (Ctrl-C or SIGTERM); ``signal_name`` says which."""
+
+    def __init__(self, signal_name: str):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealtimeConfig:
+    bus: BusSpec
+    scenario: str
+    out_dir: Path
+    trace_path: Path
+    tick_s: float
+    duration_s: float
+    params_path: str | None = None
+    controller: str | None = None
+    vehicle: str | None = None
+    no_noise: bool = False
+    dbc_path: str | None = None
+
+
+@dataclass
+class Outcome:
+    """How the run ended. ``reason`` is None when it ran to the scenario's end with every child alive."""
+
+    reason: str | None = None
+    interrupted: str | None = None   # "SIGINT" or "SIGTERM" when the user stopped it
+    frames_logged: int = 0
+    files: dict[str, Path] = field(default_factory=dict)  # what the children left: truth, *_stats
+    node_stats: dict | None = None   # this process's view of the bus (embedded bus: latencies, gaps per id)
 
 
 class _Watch(can.Listener):
@@ -39,11 +84,20 @@ class _Watch(can.Listener):
         self.error = exc
 
 
-def _python(module: str, *args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", module, *args], **kw)
+@dataclass
+class _Child:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+
+    def error_line(self) -> str:
+        """The child's own last ``error:`` line, if it printed one."""
+        lines = self.log.read_text(errors="replace").splitlines() if self.log.exists() else []
+        err = [l.removeprefix("error: ") for l in lines if l.startswith("error:")]
+        return f" ({err[-1]})" if err else f" (see {self.log.name})"
 
 
-def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = 5.0) -> None:
+def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = STOP_TIMEOUT_S) -> None:
     if proc is None or proc.poll() is not None:
         return
     proc.send_signal(sig)
@@ -55,89 +109,139 @@ def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = 5
 
 
 def _close(bus: can.BusABC) -> None:
-    """Shut our bus connection down even if the server is already gone (Ctrl-C reaches it too)."""
     try:
         bus.shutdown()
     except OSError:
-        # python-can-remote's shutdown fails on a dead socket; finish python-can's own part of it
-        # so the bus is not shut down again (and fails again) when it is garbage-collected.
         can.BusABC.shutdown(bus)
 
 
-def _child_error(log: Path, proc: subprocess.Popen, what: str) -> UserError:
-    """The child's own one-line error if it printed one, else its last line, else its exit code."""
-    err = log.read_text(errors="replace").strip().splitlines() if log.exists() else []
-    line = next((l for l in reversed(err) if l.startswith("error:")), err[-1] if err else f"exit {proc.returncode}")
-    return UserError(f"{what} stopped: {line.removeprefix('error: ')}")
+class RealtimeRun:
+    """:meth:`open` (may raise UserError: nothing started yet), then :meth:`run` (never raises for a failed
+    child: the outcome says what happened)."""
 
+    def __init__(self, cfg: RealtimeConfig):
+        self.cfg = cfg
+        self.network = Network.load(cfg.dbc_path)
+        self.lifeline = Lifeline()
+        self.children: list[_Child] = []
+        self.bus_child: _Child | None = None
+        self.spec = cfg.bus
+        self.bus: can.BusABC | None = None
 
-def start_embedded_bus(log: Path, host: str = "127.0.0.1") -> tuple[subprocess.Popen, BusSpec]:
-    """Start `acc-hil bus` on a free port; return the process and the spec clients use."""
-    with log.open("wb") as err:
-        proc = _python("calibration", "bus", "--host", host, "--port", "0", stdout=subprocess.PIPE, stderr=err)
-    line = proc.stdout.readline().decode().strip()  # its only line on stdout: the channel URL
-    if not line.startswith("ws://"):
-        _stop(proc)
-        raise _child_error(log, proc, "embedded bus")
-    return proc, BusSpec("remote", line)
+    def _python(self, name: str, module: str, args: list[str], log: Path, **kw) -> _Child:
+        with log.open("wb") as err:
+            proc = subprocess.Popen([sys.executable, "-m", module, *args], stderr=err,
+                                    stdout=kw.pop("stdout", subprocess.DEVNULL), **self.lifeline.popen_kwargs(), **kw)
+        return _Child(name, proc, log)
 
-
-def _start(module: str, args: list[str], log: Path) -> subprocess.Popen:
-    """A child whose stderr goes to a log file (a pipe nobody reads could fill and block it)."""
-    with log.open("wb") as err:
-        return _python(module, *args, stdout=subprocess.DEVNULL, stderr=err)
-
-
-def run_realtime(spec: BusSpec, scenario: str, out_dir: Path, trace_path: Path, tick_ms: int,
-                 params_path: str | None, controller: str | None, vehicle: str | None, no_noise: bool,
-                 dbc_path: str | None, duration_s: float) -> dict:
-    """Run once; return paths of what the children wrote. Raises UserError if any part fails."""
-    network = Network.load(dbc_path)
-    bus_proc = ecu = sim = None
-    bus = notifier = logger = None
-    try:
-        if spec.embedded:
-            bus_proc, spec = start_embedded_bus(out_dir / "bus.log")
-        bus = open_bus(spec)
-        logger = can.Logger(str(trace_path))
-        watch = _Watch(network.frame_id("ACC_STATUS"))
-        notifier = can.Notifier(bus, [logger, watch], timeout=0.1)
-        common = [*spec.args(), *(["--dbc", dbc_path] if dbc_path else [])]
-        ecu_args = [*common, "--tick-ms", str(tick_ms), "--stats-out", str(out_dir / "ecu_stats.json")]
-        ecu_args += ["--params", params_path] if params_path else []
-        ecu_args += ["--controller", controller] if controller else []
-        ecu_log, sim_log = out_dir / "ecu.log", out_dir / "sim.log"
-        ecu = _start("acc_ecu", ecu_args, ecu_log)
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not watch.seen.wait(0.05):
-            if ecu.poll() is not None:
-                raise _child_error(ecu_log, ecu, "ECU")
-            if time.monotonic() > deadline:
-                raise UserError(f"the ECU sent no ACC_STATUS frame within {READY_TIMEOUT_S:.0f} s on {spec.describe()}")
-        sim_args = [*common, "--scenario", scenario, "--truth-out", str(out_dir / "truth.npz")]
-        sim_args += ["--vehicle", vehicle] if vehicle else []
-        sim_args += ["--no-noise"] if no_noise else []
-        sim = _start("vehicle_sim", sim_args, sim_log)
+    def open(self) -> None:
+        """Start the embedded bus if asked for, and connect this process to the bus."""
+        out = self.cfg.out_dir
+        if self.spec.needs_server:
+            args = ["--host", "127.0.0.1", "--port", "0", "--stats-out", str(out / "bus_stats.json")]
+            if self.spec.bitrate is not None:
+                args += ["-b", str(self.spec.bitrate)]
+            self.bus_child = self._python("embedded bus", "embedded_bus", args, out / "bus.log", stdout=subprocess.PIPE)
+            line = self._first_line(self.bus_child, 30.0)
+            if not line:
+                self.close()
+                raise UserError(f"the embedded bus did not start{self.bus_child.error_line()}")
+            self.spec = BusSpec(EMBEDDED, line, self.spec.bitrate)
         try:
-            sim.wait(duration_s + 30.0)
-        except subprocess.TimeoutExpired:
-            raise UserError(f"the simulator did not finish within {duration_s + 30.0:.0f} s") from None
-        if sim.returncode != 0:
-            raise _child_error(sim_log, sim, "simulator")
-        if watch.error is not None:
-            raise UserError(f"lost the bus ({spec.describe()}) during the run: {watch.error}")
-        time.sleep(0.05)  # let the last frames reach the logger
-        _stop(ecu)
-        if ecu.returncode not in (0, -signal.SIGINT):
-            raise _child_error(ecu_log, ecu, "ECU")
-    finally:
-        for p in (sim, ecu):
-            _stop(p)
-        if notifier is not None:
-            notifier.stop()  # also stops (closes) its listeners, the logger among them
-        elif logger is not None:
-            logger.stop()
-        if bus is not None:
-            _close(bus)
-        _stop(bus_proc, signal.SIGTERM)
-    return {"truth": out_dir / "truth.npz", "ecu_stats": out_dir / "ecu_stats.json"}
+            self.bus = open_bus(self.spec)
+        except UserError:
+            self.close()
+            raise
+
+    @staticmethod
+    def _first_line(child: _Child, timeout_s: float) -> str:
+        ready, _, _ = select.select([child.proc.stdout], [], [], timeout_s)
+        return child.proc.stdout.readline().decode().strip() if ready else ""
+
+    def run(self) -> Outcome:
+        cfg, out = self.cfg, Outcome()
+        trace = TraceWriter(cfg.trace_path)
+        watch = _Watch(self.network.frame_id("ACC_STATUS"))
+        notifier = can.Notifier(self.bus, [trace, watch], timeout=0.1)
+        previous_term = signal.signal(signal.SIGTERM, _raise_interrupted)
+        try:
+            out.reason = self._start_and_watch(trace, watch)
+        except (KeyboardInterrupt, Interrupted) as e:
+            out.interrupted = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
+            out.reason = f"interrupted ({'Ctrl-C' if out.interrupted == 'SIGINT' else out.interrupted})"
+        finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up short
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            try:
+                for child in reversed(self.children):  # simulator first: it writes the truth on the way out
+                    _stop(child.proc)
+                notifier.stop()   # also stops its listeners: the trace is complete and closed
+                out.frames_logged = trace.frames
+                stats = getattr(self.bus, "stats", None)
+                out.node_stats = stats.summary() if hasattr(stats, "summary") else None
+                self.close()
+            finally:
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+                signal.signal(signal.SIGTERM, previous_term)
+        names = {"truth": "truth.npz", "ecu_stats": "ecu_stats.json", "sim_stats": "sim_stats.json",
+                 "bus_stats": "bus_stats.json"}
+        out.files = {k: cfg.out_dir / v for k, v in names.items() if (cfg.out_dir / v).exists()}
+        return out
+
+    def _start_and_watch(self, trace: TraceWriter, watch: _Watch) -> str | None:
+        """Start ECU and simulator, watch until the simulator is done; the reason the run failed, or None."""
+        cfg, out = self.cfg, self.cfg.out_dir
+        common = [*self.spec.args(), *(["--dbc", cfg.dbc_path] if cfg.dbc_path else [])]
+        ecu_args = [*common, "--tick-ms", f"{cfg.tick_s * 1e3:g}", "--stats-out", str(out / "ecu_stats.json")]
+        ecu_args += ["--params", cfg.params_path] if cfg.params_path else []
+        ecu_args += ["--controller", cfg.controller] if cfg.controller else []
+        ecu = self._python("ECU", "acc_ecu", ecu_args, out / "ecu.log")
+        self.children.append(ecu)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not watch.seen.wait(WATCH_S):
+            if (dead := self._dead()) is not None:
+                return dead
+            if time.monotonic() > deadline:
+                return f"the ECU sent no ACC_STATUS frame within {READY_TIMEOUT_S:.0f} s on {self.spec.describe()}"
+        sim_args = [*common, "--scenario", cfg.scenario, "--truth-out", str(out / "truth.npz"),
+                    "--stats-out", str(out / "sim_stats.json")]
+        sim_args += ["--vehicle", cfg.vehicle] if cfg.vehicle else []
+        sim_args += ["--no-noise"] if cfg.no_noise else []
+        sim = self._python("simulator", "vehicle_sim", sim_args, out / "sim.log")
+        self.children.append(sim)
+        t0 = time.monotonic()
+        limit = cfg.duration_s + 60.0
+        while True:
+            if sim.proc.poll() is not None:
+                if sim.proc.returncode != 0:
+                    return (f"the simulator ended with {exited_by(sim.proc)} at t = {time.monotonic() - t0:.1f} s"
+                            f"{sim.error_line()}")
+                return self._dead()
+            if (dead := self._dead()) is not None:
+                return f"{dead} at t = {time.monotonic() - t0:.1f} s"
+            if watch.error is not None:
+                return f"lost the bus ({self.spec.describe()}) at t = {time.monotonic() - t0:.1f} s: {watch.error}"
+            if time.monotonic() - t0 > limit:
+                return f"the simulator did not finish within {limit:.0f} s"
+            trace.flush_if_due()
+            time.sleep(WATCH_S)
+
+    def _dead(self) -> str | None:
+        """Which child (other than a simulator that finished) has ended, as an error line."""
+        for child in [*([self.bus_child] if self.bus_child else []), *self.children]:
+            if child.name != "simulator" and child.proc.poll() is not None:
+                return f"the {child.name} ended with {exited_by(child.proc)}{child.error_line()}"
+        return None
+
+    def close(self) -> None:
+        """Close this process's bus connection and stop the embedded bus (it writes its statistics)."""
+        if self.bus is not None:
+            _close(self.bus)
+            self.bus = None
+        if self.bus_child is not None:
+            _stop(self.bus_child.proc, signal.SIGTERM)
+        self.lifeline.close()
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signal.Signals(signum).name)

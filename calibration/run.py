@@ -1,12 +1,20 @@
 """`acc-hil run` as a function: check every input, run (real time or SIL), write the results.
 
 Everything the user gave is loaded and validated before a process starts or a
-file is written, so bad input leaves nothing behind.
+file is written, so bad input leaves nothing behind. Once a run has started,
+its folder is never removed: on Ctrl-C, SIGTERM, a dead child or a lost bus the
+trace and a ``summary.json`` marked incomplete (with the reason) are kept.
+
+Exit status: 0 the run completed cleanly; 1 it completed but a collision or an
+ECU fault occurred that the scenario did not inject, or it could not complete
+(a child died, the bus went away); 2 bad input; 130 / 143 stopped by Ctrl-C /
+SIGTERM.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -15,23 +23,28 @@ from pathlib import Path
 import can
 
 from acc_ecu.params import load_params
+from acc_ecu.tick import DEFAULT_TICK_S
 from calibration import launch, report
 from calibration.sil import RunData, run_sil, write_trace
-from calibration.summary import ecu_series, summarize
+from calibration.summary import ecu_series, partial_summary, summarize
 from dbc import Network
 from dbc.bus import BusSpec
+from embedded_bus.model import DEFAULT_BITRATE, trace_load
 from hilbase.errors import UserError
+from hilbase.usage import Usage, write_json
 from vehicle_sim import scenario as scenarios
 from vehicle_sim import truth as truth_file
 from vehicle_sim.vehicle import load_vehicle
 
 TRACE_FORMATS = ("blf", "asc", "log")
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunRequest:
     scenario: str = "lead-sinusoidal-noisy"
-    tick_ms: int = 10
+    tick_s: float = DEFAULT_TICK_S
     bus: BusSpec = BusSpec("embedded")
     out_dir: Path | None = None
     sil: bool = False
@@ -44,15 +57,25 @@ class RunRequest:
     plot: bool = True
 
 
+@dataclass(frozen=True, kw_only=True)
+class RunResult:
+    summary: dict
+    exit_status: int
+    message: str | None  # the line for stderr when the run did not end cleanly
+
+
+def folder_name(text: str) -> str:
+    """A scenario name as one safe path component: a name is data, never a path."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "scenario"
+    return safe[:80]
+
+
 def default_out_dir(scenario_name: str) -> Path:
-    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scenario_name}"
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{folder_name(scenario_name)}"
 
 
-def execute(req: RunRequest) -> dict:
-    """Run and write trace, summary.json and report.png into the output folder; return the summary.
-
-    If anything fails after the folder was created, the folder is removed again.
-    """
+def execute(req: RunRequest) -> RunResult:
+    """Run and write trace, summary.json and report.png into the output folder."""
     sc = scenarios.load(req.scenario)
     if req.no_noise:
         sc = sc.without_noise()
@@ -65,48 +88,111 @@ def execute(req: RunRequest) -> dict:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"cannot create the output folder {out}: {e.strerror}") from None
+    trace = out / f"trace.{req.trace_format}"
+    if req.sil:
+        data = run_sil(sc, params, vehicle, req.tick_s, network)
+        write_trace(data.frames, trace)
+        interrupted = None if data.complete else "SIGINT"
+    else:
+        run = launch.RealtimeRun(launch.RealtimeConfig(
+            bus=req.bus, scenario=_scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
+            duration_s=sc.duration_s, params_path=req.params_path, controller=req.controller, vehicle=req.vehicle,
+            no_noise=req.no_noise, dbc_path=req.dbc_path))
+        try:
+            run.open()
+        except UserError:
+            if created:  # nothing ran: bad input (the bus is not there), no folder
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        usage = Usage()
+        outcome = run.run()
+        data = _realtime_data(outcome, trace, usage)
+        interrupted = outcome.interrupted
+    return _finish(req, sc, params.controller, network, data, out, interrupted)
+
+
+def _scenario_arg(name: str) -> str:
+    return name if name in scenarios.builtin_names() else str(Path(name).resolve())
+
+
+def _realtime_data(outcome: launch.Outcome, trace: Path, usage: Usage) -> RunData:
+    files = outcome.files
+    stats = {k: json.loads(files[k].read_text()) for k in ("ecu_stats", "sim_stats", "bus_stats") if k in files}
+    truth, meta = truth_file.load(files["truth"]) if "truth" in files else ({}, {})
+    frames = _read_trace(trace)
+    tick = stats.get("ecu_stats", {}).get("tick")
+    processes = {"acc-hil": usage.summary(),
+                 **{k.removesuffix("_stats"): s["usage"] for k, s in stats.items() if s.get("usage")}}
+    supervision = {"ecu": stats.get("ecu_stats", {}).get("supervision"),
+                   "sim": stats.get("sim_stats", {}).get("supervision"), "processes": processes}
+    bus = stats.get("bus_stats", {}).get("bus")
+    if outcome.node_stats is not None:  # what this process's connection saw of every frame on the bus
+        node = outcome.node_stats
+        bus = {**(bus or {}), "relay_ms": node["relay_ms"], "delivery_ms": node["delivery_ms"],
+               "max_gap_ms": node["gaps"]["max_gap_ms"], "relay_histogram": node["relay"],
+               "queue_delay_ms": stats.get("bus_stats", {}).get("queue_delay")}
+    reason = outcome.reason
+    if reason is None and not stats.get("sim_stats", {}).get("finished", False):
+        reason = "the simulator stopped before the scenario's end"
+    return RunData(truth, meta, frames, tick or {}, usage.summary()["wall_s"], bus, supervision, reason is None,
+                   reason)
+
+
+def _read_trace(path: Path) -> list[can.Message]:
+    """The trace as far as it is readable (a run killed mid-way leaves a file without its end)."""
+    frames: list[can.Message] = []
+    if not path.exists():
+        return frames
     try:
-        data = _run_sil(req, sc, params, vehicle, network, out) if req.sil else _run_realtime(req, sc, out)
-        series = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
-        summary = summarize(sc.name, params.controller, data.truth, data.truth_meta, series, len(data.frames),
-                            data.tick)
-        summary.update(mode="sil" if req.sil else "real-time", wall_s=data.wall_s, out_dir=str(out))
-        if req.plot:
-            report.plot_run(out / "report.png", f"{sc.name} — {params.controller} ({summary['mode']})",
-                            data.truth, series)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    except BaseException as e:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        if isinstance(e, OSError):
-            raise UserError(f"writing the results into {out} failed: {e}") from None
-        raise
-    return summary
+        with can.LogReader(str(path)) as reader:
+            for m in reader:
+                frames.append(m)
+    except Exception:  # a truncated last container or line: keep what came before it
+        pass
+    return frames
 
 
-def _trace_path(req: RunRequest, out: Path) -> Path:
-    return out / f"trace.{req.trace_format}"
+def _finish(req: RunRequest, sc, controller: str, network: Network, data: RunData, out: Path,
+            interrupted: str | None) -> RunResult:
+    mode = "sil" if req.sil else "real-time"
+    t0 = data.truth_meta.get("t0_epoch")
+    series = ecu_series(data.frames, network, t0 if t0 is not None else _first_stamp(data.frames))
+    if data.truth:
+        summary = summarize(sc.name, controller, data.truth, data.truth_meta, series, len(data.frames), data.tick)
+    else:
+        summary = partial_summary(sc.name, controller, series, len(data.frames), data.tick)
+    bus = data.bus if data.bus and "load_mean" in data.bus else {
+        **trace_load(data.frames, req.bus.bitrate or DEFAULT_BITRATE), **(data.bus or {})}
+    summary.update(mode=mode, wall_s=data.wall_s, out_dir=str(out), complete=data.complete,
+                   incomplete_reason=data.incomplete_reason, bus=bus, supervision=data.supervision)
+    if req.plot and data.truth:
+        report.plot_run(out / "report.png", f"{sc.name} — {controller} ({mode})", data.truth, series)
+    write_json(out / "summary.json", summary)
+    return _verdict(summary, interrupted)
 
 
-def _run_sil(req: RunRequest, sc, params, vehicle, network: Network, out: Path) -> RunData:
-    data = run_sil(sc, params, vehicle, req.tick_ms / 1000.0, network)
-    write_trace(data.frames, _trace_path(req, out))
-    return data
+def _first_stamp(frames: list[can.Message]) -> float:
+    return frames[0].timestamp if frames else 0.0
 
 
-def _run_realtime(req: RunRequest, sc, out: Path) -> RunData:
-    builtin = req.scenario in scenarios.builtin_names()
-    scenario_arg = req.scenario if builtin else str(Path(req.scenario).resolve())
-    trace = _trace_path(req, out)
-    t0 = time.perf_counter()
-    paths = launch.run_realtime(req.bus, scenario_arg, out, trace, req.tick_ms, req.params_path,
-                                req.controller, req.vehicle, req.no_noise, req.dbc_path, sc.duration_s)
-    for p in paths.values():
-        if not p.exists():
-            raise UserError(f"the run ended without {p.name}; see the logs in {out}")
-    arrays, meta = truth_file.load(paths["truth"])
-    tick = json.loads(paths["ecu_stats"].read_text())
-    tick["clock"] = "wall"
-    with can.LogReader(str(trace)) as reader:
-        frames = list(reader)
-    return RunData(arrays, meta, frames, tick, time.perf_counter() - t0)
+def _verdict(summary: dict, interrupted: str | None) -> RunResult:
+    out = summary["out_dir"]
+    if interrupted is not None:
+        t = summary.get("duration_s")
+        at = f" at t = {t:.1f} s" if t is not None else ""
+        return RunResult(summary=summary, exit_status=EXIT_INTERRUPTED.get(interrupted, 130),
+                         message=f"interrupted{at}; partial results in {out}")
+    if not summary["complete"]:
+        return RunResult(summary=summary, exit_status=EXIT_FAILED,
+                         message=f"error: {summary['incomplete_reason']}; partial results in {out}")
+    problems = []
+    if summary.get("collision"):
+        problems.append("collision")
+    uninjected = [f for f in summary.get("faults", []) if not f.get("injected", False)]
+    if uninjected:
+        f = uninjected[0]
+        problems.append(f"{len(uninjected)} ECU fault(s), the first at t = {f['t_s']:.2f} s: {f['reason']} "
+                        f"from {f['source']}")
+    if problems:
+        return RunResult(summary=summary, exit_status=EXIT_FAILED, message="failed: " + "; ".join(problems))
+    return RunResult(summary=summary, exit_status=EXIT_OK, message=None)

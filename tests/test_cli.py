@@ -86,10 +86,10 @@ def test_output_folder_that_cannot_be_made(tmp_path):
 
 
 def test_unreachable_bus_names_interface_and_channel(tmp_path):
-    channel = f"ws://127.0.0.1:{_free_port()}/"
-    r = acc_hil("run", "-i", "remote", "-c", channel, "--scenario", "cruise-30kph", "--out", str(tmp_path / "o"),
+    channel = f"127.0.0.1:{_free_port()}"
+    r = acc_hil("run", "-i", "embedded", "-c", channel, "--scenario", "cruise-30kph", "--out", str(tmp_path / "o"),
                 timeout=60)
-    _refused(r, "cannot open CAN bus", "'remote'", channel)
+    _refused(r, "cannot open CAN bus", "'embedded'", channel)
     assert not (tmp_path / "o").exists()
 
 

@@ -40,7 +40,7 @@ NO_ENGINE_BRAKE = dataclasses.replace(VehicleParams(), name="no-engine-brake", e
 
 def run(network, vehicle: VehicleParams | None = None, speed_kph=50.0, relay_pct=None, noise=False,
         duration_s=20.0):
-    return identify(vehicle or VehicleParams(), EcuParams(), speed_kph, relay_pct, int(round(TICK_S * 1000)),
+    return identify(vehicle or VehicleParams(), EcuParams(), speed_kph, relay_pct, TICK_S,
                     duration_s, noise, network)
 
 
@@ -186,7 +186,7 @@ def test_relay_that_would_clip_at_closed_throttle_is_refused(network):
 
 @pytest.mark.parametrize("kwargs, needle", [
     ({"speed_kph": 5.0}, "speed"), ({"relay_pct": 0.0}, "relay amplitude"), ({"relay_pct": 60.0}, "relay amplitude"),
-    ({"tick_ms": 5}, "tick"), ({"duration_s": 5.0}, "duration"),
+    ({"tick_s": 0.005}, "tick"), ({"duration_s": 5.0}, "duration"),
 ])
 def test_bad_inputs_are_refused_before_running(network, kwargs, needle):
     with pytest.raises(UserError, match=needle):

@@ -31,8 +31,8 @@ def embedded_bus():
 
 
 def test_embedded_bus_carries_frames_between_clients_on_loopback(embedded_bus):
-    assert embedded_bus.startswith("ws://127.0.0.1:")
-    with can.Bus(interface="remote", channel=embedded_bus) as a, can.Bus(interface="remote", channel=embedded_bus) as b:
+    assert embedded_bus.startswith("127.0.0.1:")
+    with can.Bus(interface="embedded", channel=embedded_bus) as a, can.Bus(interface="embedded", channel=embedded_bus) as b:
         a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
         got = b.recv(5.0)
         assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
