@@ -4,8 +4,11 @@
   sinusoidal lead, with noise), every frame through the full codec.
 - ECU step, per upper controller: the controller's step, the stack's pure step,
   and the whole ECU tick (decode, supervise, step, encode), p50/p99 over a run.
-- Real-time jitter: a real three-process run over the embedded bus (40 s); the
-  ECU's tick period jitter, lateness and compute time as it reports them.
+- Real time (:mod:`benchmarks.realtime`): 20 runs of the default scenario on an
+  idle machine and 10 with a CPU-bound process on the other core (``--quick``:
+  2 and 1), a stall detector beside them: faults per run with their causes,
+  host stalls, worst gap per frame id, relay latency, CPU per process, tick
+  jitter and overruns.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 from acc_ecu.node import EcuNode
 from acc_ecu.params import EcuParams
 from acc_ecu.upper import REGISTRY
-from calibration.run import RunRequest, execute
+from benchmarks.realtime import campaign
 from calibration.sil import lockstep, run_sil
 from dbc import Network
 from vehicle_sim import scenario as scenarios
@@ -72,12 +75,24 @@ def ecu_step(network: Network, duration_s: float, controller: str) -> dict:
             "node_tick_p50_us": us(tick_s, 50), "node_tick_p99_us": us(tick_s, 99)}
 
 
-def realtime_jitter() -> dict:
+def realtime(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as d:
-        s = execute(RunRequest(SCENARIO, out_dir=Path(d) / "out", plot=False))
-    keys = ("ticks", "period_mean_ms", "jitter_p50_ms", "jitter_p99_ms", "lateness_p99_ms",
-            "compute_p50_ms", "compute_p99_ms", "overruns")
-    return {"scenario": SCENARIO, **{k: s["tick"][k] for k in keys}}
+        runs = (2, 1) if quick else (20, 10)
+        res = campaign(*runs, Path(d))
+    for part in ("idle", "loaded"):  # keep the figures, not every run's record
+        res[part]["per_run"] = _per_run_ranges(res[part]["per_run"])
+    return res
+
+
+def _per_run_ranges(rows: list[dict]) -> dict:
+    keys = ("ecu_jitter_p99_ms", "ecu_overruns", "ecu_lateness_max_ms", "sim_wakes_per_s", "bus_load",
+            "degraded_episodes")
+    out = {}
+    for k in keys:
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        out[k] = [min(vals), max(vals)] if vals else None
+    out["exit_status"] = sorted({r["exit_status"] for r in rows})
+    return out
 
 
 def main(argv: list[str]) -> None:
@@ -86,12 +101,12 @@ def main(argv: list[str]) -> None:
     results = {
         "sil": sil_speed(network, 20.0 if quick else 60.0, 1 if quick else 3),
         **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in REGISTRY},
-        "realtime": realtime_jitter(),
+        "realtime": realtime(quick),
     }
     for name, r in results.items():
         print(f"{name}:")
         for k, v in r.items():
-            print(f"  {k:28s} {v:.4g}" if isinstance(v, float) else f"  {k:28s} {v}")
+            print(f"  {k:28s} {v:.4g}" if isinstance(v, float) else f"  {k:28s} {json.dumps(v)}")
     out = Path(__file__).resolve().parent / "results.json"
     out.write_text(json.dumps(results, indent=2))
     print(f"written to {out}")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+import time
 from pathlib import Path
 
 import click
@@ -10,10 +12,12 @@ import click
 from acc_ecu.params import load_params
 from acc_ecu.tick import tick_option
 from acc_ecu.upper import REGISTRY
+from calibration import faults
 from calibration import identify as throttle_id
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
+from dbc import Network
 from dbc.bus import resolve
 from embedded_bus.__main__ import bus_server_options
 from embedded_bus.__main__ import start as start_bus
@@ -91,6 +95,51 @@ def compare(controllers, scenario_names, noise, params_path, out_dir, as_json):
     files = write(out, rows, traces)
     click.echo(json.dumps(rows, indent=2) if as_json else markdown(rows) + f"\nresults in {out}: "
                + ", ".join(f.name for f in files))
+
+
+@main.command("faults")
+@click.option("--scenario", "scenario_names", multiple=True, default=None,
+              help="Scenario name or TOML path; repeat for several (default: the report's Table 3 scenarios).")
+@click.option("--at", "at_s", type=click.FloatRange(0.0, 3600.0, min_open=True), default=faults.DEFAULT_AT_S,
+              show_default=True, help="When every fault begins, in seconds into the scenario.")
+@click.option("--case", "only", multiple=True,
+              help="Only these cases: FRAME/KIND (VEHICLE_STATE/lost), a kind (lost), a frame, babble, "
+                   "ecu-silent, sensors-silent; repeatable.")
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=None,
+              help="Sensor-noise seed for every scenario (default: each scenario's own).")
+@click.option("--workers", type=click.IntRange(0, 256), default=0, show_default=True,
+              help="Processes to run cases in; 0 = one per CPU.")
+@tick_option
+@click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None, help="ECU calibration TOML.")
+@click.option("--vehicle", default=None, help="Built-in vehicle name or vehicle TOML path.")
+@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Report folder (default runs/<timestamp>-faults/): faults.json, faults.md, faults.html.")
+@click.option("--json", "as_json", is_flag=True, help="Print the cases as JSON instead of the table.")
+@user_errors
+def faults_command(scenario_names, at_s, only, seed, workers, tick_s, params_path, vehicle, dbc_path, out_dir,
+                   as_json):
+    """Fault-injection campaign in SIL: every fault kind on every frame id, judged on detection and on
+    ground truth. Exit status 1 if any case is unsafe, undetected, a false alarm or slow to recover."""
+    from tqdm import tqdm
+    names = tuple(scenario_names) or tuple(scenarios.table3_names())
+    c = faults.Campaign(scenarios=names, params=load_params(params_path, None), vehicle=load_vehicle(vehicle),
+                        tick_s=tick_s, at_s=at_s, seed=seed, workers=workers, dbc_path=dbc_path, only=tuple(only))
+    total = len(faults.plan(c, Network.load(dbc_path)))  # checks every input before anything runs
+    out = out_dir or default_out_dir("faults")
+    t0 = time.monotonic()
+    with tqdm(total=total, unit="case", desc="fault campaign", file=sys.stderr, disable=None) as bar:
+        records, complete = faults.run_campaign(c, progress=lambda n, _total: bar.update(n - bar.n))
+    meta = faults.campaign_meta(c, records, complete, time.monotonic() - t0)
+    files = faults.write(out, records, meta)
+    click.echo(faults.table_json(records, meta) if as_json else faults.markdown(records))
+    bad = faults.failures(records)
+    click.echo(f"{meta['cases']} cases over {len(names)} scenario(s) in {meta['wall_s']:.0f} s: {meta['passed']} pass, "
+               f"{len(bad)} not; report in {', '.join(str(f) for f in files)}", err=True)
+    if not complete:
+        click.echo(f"interrupted after {len(records)} of {total} cases; partial report in {out}", err=True)
+        return 130
+    return 1 if bad else 0
 
 
 @main.command()

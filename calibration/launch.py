@@ -63,6 +63,7 @@ class Outcome:
     """How the run ended. ``reason`` is None when it ran to the scenario's end with every child alive."""
 
     reason: str | None = None
+    reason_epoch_s: float | None = None  # when this process found it out
     interrupted: str | None = None   # "SIGINT" or "SIGTERM" when the user stopped it
     frames_logged: int = 0
     files: dict[str, Path] = field(default_factory=dict)  # what the children left: truth, *_stats
@@ -170,6 +171,7 @@ class RealtimeRun:
             out.interrupted = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
             out.reason = f"interrupted ({'Ctrl-C' if out.interrupted == 'SIGINT' else out.interrupted})"
         finally:
+            out.reason_epoch_s = time.time() if out.reason is not None else None
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up short
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             try:

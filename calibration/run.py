@@ -25,6 +25,7 @@ import can
 from acc_ecu.params import load_params
 from acc_ecu.tick import DEFAULT_TICK_S
 from calibration import launch, report
+from calibration.inject import Injector
 from calibration.sil import RunData, run_sil, write_trace
 from calibration.summary import ecu_series, partial_summary, summarize
 from dbc import Network
@@ -39,6 +40,7 @@ from vehicle_sim.vehicle import load_vehicle
 TRACE_FORMATS = ("blf", "asc", "log")
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
+INJECTED_WITHIN_S = 1.0  # a fault beginning this soon after an injection ends is the injection's
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -66,7 +68,7 @@ class RunResult:
 
 def folder_name(text: str) -> str:
     """A scenario name as one safe path component: a name is data, never a path."""
-    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "scenario"
+    safe = re.sub(r"\.{2,}", ".", re.sub(r"[^A-Za-z0-9._-]+", "_", text)).strip("._") or "scenario"
     return safe[:80]
 
 
@@ -82,6 +84,11 @@ def execute(req: RunRequest) -> RunResult:
     params = load_params(req.params_path, req.controller)
     vehicle = load_vehicle(req.vehicle or sc.vehicle)
     network = Network.load(req.dbc_path)
+    if sc.faults and not req.sil:
+        raise UserError(f"scenario '{sc.name}' injects faults ([[faults]]), which runs in SIL only: add --sil "
+                        f"(in real time, inject with a node of your own on the bus)")
+    for spec in sc.faults:
+        spec.check(network.names)
     out = req.out_dir or default_out_dir(sc.name)
     created = not out.exists()
     try:
@@ -90,7 +97,8 @@ def execute(req: RunRequest) -> RunResult:
         raise UserError(f"cannot create the output folder {out}: {e.strerror}") from None
     trace = out / f"trace.{req.trace_format}"
     if req.sil:
-        data = run_sil(sc, params, vehicle, req.tick_s, network)
+        data = run_sil(sc, params, vehicle, req.tick_s, network,
+                       injector=Injector(network, sc.faults) if sc.faults else None)
         write_trace(data.frames, trace)
         interrupted = None if data.complete else "SIGINT"
     else:
@@ -130,10 +138,12 @@ def _realtime_data(outcome: launch.Outcome, trace: Path, usage: Usage) -> RunDat
         node = outcome.node_stats
         bus = {**(bus or {}), "relay_ms": node["relay_ms"], "delivery_ms": node["delivery_ms"],
                "max_gap_ms": node["gaps"]["max_gap_ms"], "relay_histogram": node["relay"],
+               "relay_largest": node["relay_largest"],
                "queue_delay_ms": stats.get("bus_stats", {}).get("queue_delay")}
     reason = outcome.reason
     if reason is None and not stats.get("sim_stats", {}).get("finished", False):
         reason = "the simulator stopped before the scenario's end"
+    supervision["failed_at_epoch_s"] = outcome.reason_epoch_s
     return RunData(truth, meta, frames, tick or {}, usage.summary()["wall_s"], bus, supervision, reason is None,
                    reason)
 
@@ -163,6 +173,8 @@ def _finish(req: RunRequest, sc, controller: str, network: Network, data: RunDat
         summary = partial_summary(sc.name, controller, series, len(data.frames), data.tick)
     bus = data.bus if data.bus and "load_mean" in data.bus else {
         **trace_load(data.frames, req.bus.bitrate or DEFAULT_BITRATE), **(data.bus or {})}
+    for f in summary["faults"]:
+        f["injected"] = any(spec.at_s - 1e-9 <= f["t_s"] <= spec.end_s + INJECTED_WITHIN_S for spec in sc.faults)
     summary.update(mode=mode, wall_s=data.wall_s, out_dir=str(out), complete=data.complete,
                    incomplete_reason=data.incomplete_reason, bus=bus, supervision=data.supervision)
     if req.plot and data.truth:

@@ -22,8 +22,14 @@ FLUSH_S = 0.5
 
 class _BLF(can.BLFWriter):
     def flush_now(self) -> None:
-        # BLFWriter has no public flush; _flush writes the buffered frames as one container (python-can 4.x)
+        # BLFWriter has no public flush (python-can 4.x): _flush writes the buffered frames as one container,
+        # and the header (start time, object count, size) is rewritten so that the file as it stands is a
+        # whole BLF, absolute timestamps included, if nothing is ever written after it.
         self._flush()
+        end = self.file.tell()
+        self.file.seek(0)
+        self._write_header(end)
+        self.file.seek(end)
         self.file.flush()
 
 

@@ -343,8 +343,10 @@ def _limits(signal: cantools.database.Signal, where: str) -> tuple[float, float]
     return lo, hi
 
 
-def _first_line(error: BaseException) -> str:
-    """cantools/textparser messages can span lines; the first one says what is wrong."""
+def _first_line(error: BaseException, limit: int = 160) -> str:
+    """cantools/textparser messages can span lines and quote the file; the first line says what is wrong,
+    with anything but printable ASCII escaped (a binary file would otherwise print garbage)."""
     lines = str(error).strip().splitlines()
     line = lines[0].strip() if lines else type(error).__name__
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in line)
+    line = "".join(c if c.isprintable() and c.isascii() else ascii(c)[1:-1] for c in line)
+    return line if len(line) <= limit else line[:limit] + "..."

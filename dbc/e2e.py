@@ -9,11 +9,12 @@ small form:
   (:meth:`dbc.Network.decode`), then the alive counter. The counter may advance
   by as many frames as the time since the last in-sequence frame explains, plus
   ``max_delta_counter`` (AUTOSAR grows MaxDeltaCounter on every read without new
-  data; this is the same rule in time). A repeat is a frozen sender; a jump
-  beyond that is a wrong sequence: frames lost beyond what time explains, a
-  replayed frame, or a second sender on the id. After a wrong sequence the
-  receiver follows the new sequence but uses no data until ``sync_frames`` frames
-  in a row were in it (SyncCounterInit).
+  data; this is the same rule in time). A repeat is a frozen sender; a counter
+  a few behind the last is a late (reordered or replayed) frame, dropped with
+  the sequence kept; any other jump is a wrong sequence: frames lost beyond what
+  time explains, a replay, or a second sender on the id. After a wrong sequence
+  the receiver follows the new sequence but uses no data until ``sync_frames``
+  frames in a row were in it (SyncCounterInit).
 - **Per input** (:class:`Validity`, like the E2E state machine): VALID; DEGRADED
   after a single late or bad frame, the last good value still used; INVALID when
   the last good frame is older than the timeout, or when the last
@@ -49,6 +50,7 @@ class Check(enum.Enum):
     OK_SOME_LOST = "ok-some-lost"      # counter ahead by no more than elapsed time explains
     SYNC = "sync"                      # in sequence again after a wrong sequence, not trusted yet
     REPEATED = "repeated"              # counter unchanged: a frozen sender, or a duplicate
+    OLD = "old"                        # counter a little behind: a late or replayed frame; the sequence stays
     WRONG_SEQUENCE = "wrong-sequence"  # counter jump time does not explain: replay, second sender, burst loss
     CRC_ERROR = "crc"
     OUT_OF_RANGE = "out-of-range"      # CRC fine, but a signal outside its DBC range
@@ -62,7 +64,8 @@ class Check(enum.Enum):
         return self in _ERRORS
 
 
-_ERRORS = frozenset({Check.REPEATED, Check.WRONG_SEQUENCE, Check.CRC_ERROR, Check.OUT_OF_RANGE})
+_BEHIND = 4  # a counter up to this many behind the last is an old frame arriving late, not a new sequence
+_ERRORS = frozenset({Check.REPEATED, Check.OLD, Check.WRONG_SEQUENCE, Check.CRC_ERROR, Check.OUT_OF_RANGE})
 
 
 class Validity(enum.IntEnum):
@@ -84,7 +87,8 @@ class Reason(enum.Enum):
 
 
 _REASON_OF = {Check.CRC_ERROR: Reason.CRC, Check.REPEATED: Reason.REPEATED,
-              Check.WRONG_SEQUENCE: Reason.SEQUENCE, Check.SYNC: Reason.SEQUENCE, Check.OUT_OF_RANGE: Reason.RANGE}
+              Check.WRONG_SEQUENCE: Reason.SEQUENCE, Check.SYNC: Reason.SEQUENCE, Check.OLD: Reason.SEQUENCE,
+              Check.OUT_OF_RANGE: Reason.RANGE}
 
 
 @dataclass(frozen=True)
@@ -174,10 +178,13 @@ class InputMonitor:
         if delta == 0:
             return Check.REPEATED
         explained = int((now_s - self._counter_t_s) / self.cycle_s + 0.5)
-        self._counter, self._counter_t_s = dec.counter, now_s
         if delta > explained + self.p.max_delta_counter and explained < 15:
+            if delta >= 16 - _BEHIND:  # a frame from just before the last one: drop it, keep the sequence
+                return Check.OLD
+            self._counter, self._counter_t_s = dec.counter, now_s
             self._sync_left = self.p.sync_frames
             return Check.WRONG_SEQUENCE
+        self._counter, self._counter_t_s = dec.counter, now_s
         if dec.integrity is Integrity.OUT_OF_RANGE:
             return Check.OUT_OF_RANGE  # in sequence, but its content is not to be used
         if self._sync_left:

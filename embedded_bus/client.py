@@ -20,7 +20,7 @@ import can
 from can import BusABC, CanInitializationError, CanOperationError, Message
 
 from embedded_bus import protocol
-from embedded_bus.stats import Gaps, Histogram
+from embedded_bus.stats import Gaps, Histogram, Largest
 
 
 def parse_channel(channel: object) -> tuple[str, int]:
@@ -46,6 +46,7 @@ class NodeStats:
 
     def __init__(self) -> None:
         self.relay = Histogram()
+        self.relay_largest = Largest()
         self.delivery = Histogram()
         self.gaps = Gaps()
         self.frames_rx = 0
@@ -54,6 +55,7 @@ class NodeStats:
     def summary(self) -> dict:
         return {"frames_rx": self.frames_rx, "frames_tx": self.frames_tx,
                 "relay": self.relay.to_json(), "relay_ms": self.relay.summary_ms(),
+                "relay_largest": self.relay_largest.to_json(),
                 "delivery": self.delivery.to_json(), "delivery_ms": self.delivery.summary_ms(),
                 "gaps": self.gaps.to_json()}
 
@@ -160,7 +162,9 @@ class EmbeddedBus(BusABC):
             for offset in range(0, whole, size):
                 sent, on_bus, word, dlc, data = protocol.RECORD.unpack_from(self._buf, offset)
                 frame_id, extended, remote = protocol.unpack_id(word)
-                stats.relay.add(max(0.0, on_bus - sent))
+                relay = max(0.0, on_bus - sent)
+                stats.relay.add(relay)
+                stats.relay_largest.add(relay, on_bus)
                 stats.delivery.add(max(0.0, now - on_bus))
                 stats.gaps.add(frame_id, on_bus)
                 stats.frames_rx += 1

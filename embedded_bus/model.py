@@ -111,16 +111,22 @@ class BusModel(Generic[F, S]):
         self.dropped: dict[S, int] = {}
         self.load = BusLoad(load_window_s)
         self.frames = 0
+        self._started: list[Delivery[F, S]] = []
 
     def frame_time_s(self, dlc: int, extended: bool = False) -> float:
         return frame_bits(dlc, extended) * self._bit_s
 
     def offer(self, t_s: float, frame_id: int, dlc: int, frame: F, source: S, extended: bool = False) -> bool:
-        """Put a frame in ``source``'s transmit queue at ``t_s``; False if that queue was full (dropped)."""
+        """Put a frame in ``source``'s transmit queue at ``t_s``; False if that queue was full (dropped).
+
+        Whatever would have started on the bus before ``t_s`` starts first, so a queue is judged as it
+        stands at ``t_s`` however the caller batches its offers.
+        """
+        t_s = max(t_s, self._last_offer_s)
+        self._run(t_s)
         if self.queued.get(source, 0) >= self.queue_depth:
             self.dropped[source] = self.dropped.get(source, 0) + 1
             return False
-        t_s = max(t_s, self._last_offer_s)
         self._last_offer_s = t_s
         # The 11-bit base id decides first; on equal bases a standard frame wins (SRR/IDE recessive).
         key = ((frame_id >> 18) << 19 | 1 << 18 | frame_id & 0x3FFFF) if extended else frame_id << 19
@@ -131,6 +137,8 @@ class BusModel(Generic[F, S]):
 
     def next_start_s(self) -> float | None:
         """When the next pending frame will start, if nothing else arrives; ``None`` if none is pending."""
+        if self._started:
+            return self._started[0].start_s
         if self._contenders:
             return max(self.busy_until_s, self._contenders[0][2])
         if self._arrivals:
@@ -138,11 +146,16 @@ class BusModel(Generic[F, S]):
         return None
 
     def pending(self) -> int:
-        return len(self._contenders) + len(self._arrivals)
+        return len(self._contenders) + len(self._arrivals) + len(self._started)
 
     def advance(self, until_s: float) -> list[Delivery[F, S]]:
         """Every frame whose transmission starts at or before ``until_s``, in bus order."""
-        out: list[Delivery[F, S]] = []
+        self._run(until_s)
+        out, self._started = self._started, []
+        return out
+
+    def _run(self, until_s: float) -> None:
+        out = self._started
         arrivals, contenders = self._arrivals, self._contenders
         while True:
             t_free = self.busy_until_s
@@ -162,7 +175,6 @@ class BusModel(Generic[F, S]):
             self.load.add(t_free, duration)
             self.frames += 1
             out.append(Delivery(frame, source, t_free, t_free - t_offer))
-        return out
 
     def summary(self) -> dict:
         return {"bitrate": self.bitrate, "frames": self.frames, "queue_depth": self.queue_depth,

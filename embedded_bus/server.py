@@ -30,6 +30,7 @@ _READ_CHUNK = 1 << 16
 _RX_BUFFER_FRAMES = 4096           # per node: frames waiting to be written to a slow reader
 _LATE_WAKE_S = 0.005               # a scheduled hand-over this late is logged as a server stall
 _IDLE_POLL_S = 0.1                 # how often an idle server looks at its stop flag
+_RCVBUF_BYTES = 32 * 1024          # about 1000 frames: a few ms of reading
 
 
 @dataclass
@@ -48,7 +49,18 @@ class EmbeddedServer:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, bitrate: int = DEFAULT_BITRATE,
                  queue_depth: int = DEFAULT_QUEUE_DEPTH):
-        self._listen = socket.create_server((host, port), reuse_port=False)
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        self._listen = socket.socket(family, socket.SOCK_STREAM)
+        # A small receive buffer (inherited by every accepted node) pushes back on a node that sends faster
+        # than the server reads, as a full transmit buffer does, instead of hiding seconds of frames in the
+        # kernel that would outlive a flood.
+        self._listen.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _RCVBUF_BYTES)
+        try:
+            self._listen.bind((host, port))
+            self._listen.listen()
+        except OSError:
+            self._listen.close()
+            raise
         self._listen.setblocking(False)
         self.host, self.port = self._listen.getsockname()[:2]
         self.bitrate, self.queue_depth = bitrate, queue_depth

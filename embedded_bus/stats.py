@@ -35,6 +35,13 @@ class Histogram:
         if x_s < self.min_s:
             self.min_s = x_s
 
+    def remove(self, x_s: float) -> None:
+        """Take one sample of ``x_s`` out again (to look at a distribution without some known episodes)."""
+        k = bisect.bisect_right(self._edges, x_s)
+        if self._counts[k]:
+            self._counts[k] -= 1
+            self.n -= 1
+
     def merge(self, other: "Histogram") -> None:
         for k, c in enumerate(other._counts):
             self._counts[k] += c
@@ -73,6 +80,22 @@ class Histogram:
         ms = 1e3
         return {"n": self.n, "p50_ms": self.quantile(0.5) * ms, "p99_ms": self.quantile(0.99) * ms,
                 "p9999_ms": self.quantile(0.9999) * ms, "max_ms": self.max_s * ms}
+
+
+@dataclass
+class Largest:
+    """The ``keep`` largest samples with the time they were taken: to tell what caused a tail."""
+
+    keep: int = 200
+    items: list[tuple[float, float]] = field(default_factory=list)  # (value, epoch s), largest first
+
+    def add(self, value: float, t_s: float) -> None:
+        if len(self.items) < self.keep or value > self.items[-1][0]:
+            bisect.insort(self.items, (value, t_s), key=lambda e: -e[0])
+            del self.items[self.keep:]
+
+    def to_json(self) -> list[dict]:
+        return [{"ms": v * 1e3, "epoch_s": t} for v, t in self.items]
 
 
 @dataclass

@@ -13,6 +13,7 @@ import math
 import os
 import tomllib
 import typing
+import unicodedata
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
@@ -39,6 +40,18 @@ def read_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise UserError(f"{p}: is a directory, expected a TOML file") from None
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"{p}: malformed TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise UserError(f"{p}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset {e.start}); "
+                        f"TOML files must be saved as UTF-8") from None
+
+
+def check_text(key: str, value: str) -> str:
+    """A string from a file, refused if it holds control characters (a NUL, an escape...): they have no
+    meaning in a name, a path or a description, and break whatever prints or opens them."""
+    for c in value:
+        if c not in "\t\n" and unicodedata.category(c) == "Cc":
+            raise UserError(f"'{key}' contains the control character U+{ord(c):04X}; remove it")
+    return value
 
 
 def _check_number(key: str, value: Any, f: dataclasses.Field, want: type) -> float | int:
@@ -78,7 +91,7 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
         elif want is str:
             if not isinstance(value, str):
                 raise UserError(f"'{key}' must be a string, got {value!r}")
-            kwargs[name] = value
+            kwargs[name] = check_text(key, value)
         else:  # pragma: no cover - a declaration error, not a user error
             raise TypeError(f"unsupported parameter type {want} for {key}")
     obj = cls(**kwargs)

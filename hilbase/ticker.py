@@ -17,15 +17,27 @@ import numpy as np
 
 @dataclass
 class TickStats:
-    """Per-tick start lateness and compute time, in seconds."""
+    """Per-tick start lateness and compute time, in seconds; ``clock`` says whose time the starts are in."""
 
     period_s: float
     starts_s: list[float] = field(default_factory=list)
     lateness_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
     overruns: int = 0
+    clock: str = "wall"      # "wall": a real-time loop; "simulated": SIL, where only compute is real
+    t0_epoch: float = 0.0    # wall-clock time of start 0 (real time)
 
-    def summary(self) -> dict[str, float | int]:
+    @classmethod
+    def simulated(cls, period_s: float, compute_s: list[float]) -> "TickStats":
+        """A SIL run's ticks: on time by construction; a tick whose compute exceeds the period is an overrun."""
+        return cls(period_s, [k * period_s for k in range(len(compute_s))], [0.0] * len(compute_s), compute_s,
+                   sum(c > period_s for c in compute_s), "simulated")
+
+    def late_episodes(self, threshold_s: float) -> list[tuple[float, float]]:
+        """(epoch s, lateness s) of every start later than ``threshold_s``: when this loop was held up."""
+        return [(self.t0_epoch + t, late) for t, late in zip(self.starts_s, self.lateness_s) if late > threshold_s]
+
+    def summary(self) -> dict[str, float | int | str]:
         """Period mean, jitter (|period - nominal|) p50/p99, lateness and compute p50/p99, in ms."""
         ms = 1e3
         starts = np.asarray(self.starts_s)
@@ -40,9 +52,11 @@ class TickStats:
             "jitter_p50_ms": float(np.percentile(jitter, 50) * ms),
             "jitter_p99_ms": float(np.percentile(jitter, 99) * ms),
             "lateness_p99_ms": float(np.percentile(late, 99) * ms),
+            "lateness_max_ms": float(late.max() * ms),
             "compute_p50_ms": float(np.percentile(comp, 50) * ms),
             "compute_p99_ms": float(np.percentile(comp, 99) * ms),
             "overruns": self.overruns,
+            "clock": self.clock,
         }
 
 
@@ -54,7 +68,7 @@ class Ticker:
         self._clock, self._sleep = clock, sleep
         self.t0 = clock()
         self._k = 0
-        self.stats = TickStats(period_s)
+        self.stats = TickStats(period_s, t0_epoch=time.time())
         self._start = None
 
     def wait(self) -> float:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -118,3 +120,70 @@ def test_python_can_environment_config_chooses_the_interface(tmp_path):
     if r.returncode == 0:
         pytest.skip("this machine has a working vcan0")
     _refused(r, "'socketcan'", "'vcan0'")
+
+
+@pytest.mark.parametrize("what", ["scenario", "params", "vehicle"])
+def test_a_file_that_is_not_utf8_is_one_error_line(tmp_path, what):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b'name = "caf\xe9"\n')  # Latin-1, not UTF-8
+    r = acc_hil("run", "--sil", f"--{what}", str(bad), "--out", str(tmp_path / "o"))
+    _refused(r, str(bad), "not UTF-8", "0xe9")
+    assert r.returncode == 2 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("content", [b"\x00\x01\x02garbage\xff\xfe" * 50, b'VERSION "x\x00"\nBO_ 1 A: 8 B\n', b""])
+def test_a_dbc_that_is_binary_or_holds_nul_bytes_is_one_error_line(tmp_path, content):
+    dbc = tmp_path / "bad.dbc"
+    dbc.write_bytes(content)
+    r = acc_hil("run", "--sil", "--dbc", str(dbc), "--out", str(tmp_path / "o"))
+    _refused(r, str(dbc))
+    assert r.returncode == 2 and not (tmp_path / "o").exists()
+    assert all(c.isascii() for c in r.stderr)  # the file's bytes are escaped, not echoed
+
+
+MINIMAL = 'name = {name}\nduration_s = 1.0\n[ego]\ninitial_speed_mps = 5.0\nset_speed_mps = 5.0\ntime_gap_s = 1.5\n'
+
+
+def test_a_control_character_in_a_scenario_string_is_refused(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text(MINIMAL.format(name='"a\\u0000b"'))
+    r = acc_hil("run", "--sil", "--scenario", str(sc), "--out", str(tmp_path / "o"))
+    _refused(r, "'name'", "U+0000")
+
+
+def test_a_scenario_name_is_data_never_a_path(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text(MINIMAL.format(name='"../../escape/../x y"'))
+    r = acc_hil("run", "--sil", "--scenario", str(sc), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = Path(json.loads(r.stdout)["out_dir"])
+    assert out.parent == Path("runs") and "/" not in out.name and ".." not in out.name
+    assert (tmp_path / out / "summary.json").exists() and not (tmp_path.parent / "escape").exists()
+
+
+FAULTED = MINIMAL.format(name='"faulted"').replace("duration_s = 1.0", "duration_s = 4.0") + (
+    '[[faults]]\nkind = "lost"\nframe = "RADAR_OBJ_1"\nat_s = 2.0\n')
+
+
+def test_a_scenario_may_inject_faults_in_sil_and_they_do_not_fail_the_run(tmp_path):
+    sc = tmp_path / "f.toml"
+    sc.write_text(FAULTED)
+    r = acc_hil("run", "--sil", "--scenario", str(sc), "--out", str(tmp_path / "o"), "--json")
+    assert r.returncode == 0, r.stderr
+    faults = json.loads(r.stdout)["faults"]
+    assert faults and all(f["injected"] for f in faults) and faults[0]["source"] == "RADAR"
+    r = acc_hil("run", "--scenario", str(sc), "--out", str(tmp_path / "rt"))
+    _refused(r, "SIL only", "--sil")
+    assert not (tmp_path / "rt").exists()
+
+
+def test_an_uninjected_fault_fails_the_run_with_exit_status_1(tmp_path):
+    """A calibration whose brake check the brake's own lag cannot meet faults by itself when the car brakes:
+    the run completes, says so, and exits 1."""
+    cal = tmp_path / "cal.toml"
+    cal.write_text("[plausibility]\nbrake_response_share = 0.95\nbrake_response_s = 0.1\n")
+    r = acc_hil("run", "--sil", "--scenario", "lead-brakes-to-stop-30kph", "--params", str(cal),
+                "--out", str(tmp_path / "o"))
+    assert r.returncode == 1, r.stderr
+    assert "failed:" in r.stderr and "ECU fault" in r.stderr
+    assert (tmp_path / "o" / "summary.json").exists()

@@ -1,4 +1,4 @@
-"""Real processes over the real embedded bus: the bus alone, then a whole closed-loop run.
+"""Real processes over the real embedded bus: a whole closed-loop run, compared with SIL.
 
 The run is compared with SIL on the same scenario (noise off): the two must agree
 within a small tolerance, since they run the same node code and differ only in
@@ -19,24 +19,6 @@ import pytest
 from conftest import FOLLOW_TOML, acc_hil, sil_summary
 from dbc import DEFAULT_DBC
 from vehicle_sim import scenario as scenarios
-
-
-@pytest.fixture
-def embedded_bus():
-    proc = subprocess.Popen([sys.executable, "-m", "calibration", "bus"], stdout=subprocess.PIPE, text=True)
-    url = proc.stdout.readline().strip()
-    yield url
-    proc.terminate()
-    proc.wait(10)
-
-
-def test_embedded_bus_carries_frames_between_clients_on_loopback(embedded_bus):
-    assert embedded_bus.startswith("127.0.0.1:")
-    with can.Bus(interface="embedded", channel=embedded_bus) as a, can.Bus(interface="embedded", channel=embedded_bus) as b:
-        a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
-        got = b.recv(5.0)
-        assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
-        assert a.recv(0.2) is None  # no echo of one's own frames
 
 
 # Following, the lead slows down, then leaves the lane: FOLLOW -> CRUISE within 9 s.
@@ -157,40 +139,3 @@ def test_summary_has_every_required_key(realtime_run):
     _, _, summary = realtime_run
     assert REQUIRED_SUMMARY_KEYS <= set(summary)
     assert {"period_mean_ms", "jitter_p99_ms", "overruns"} <= set(summary["tick"])
-
-
-def _session_members(sid: int) -> list[int]:
-    import os
-    pids = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                if os.getsid(int(entry)) == sid:
-                    pids.append(int(entry))
-            except (ProcessLookupError, PermissionError):
-                pass
-    return pids
-
-
-def test_ctrl_c_stops_every_child(tmp_path):
-    """SIGINT to the foreground process group, as a terminal's Ctrl-C sends it: nothing is left running."""
-    import os
-    import signal
-    import time
-    # As from a terminal: SIGINT at its default, even when this test itself was started from a
-    # background job (which ignores SIGINT, and children inherit that).
-    proc = subprocess.Popen([sys.executable, "-m", "calibration", "run", "--scenario", "cruise-30kph",
-                             "--out", str(tmp_path / "o")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 30.0
-    while len(_session_members(proc.pid)) < 4 and time.monotonic() < deadline:  # acc-hil, bus, ECU, simulator
-        time.sleep(0.2)
-    assert len(_session_members(proc.pid)) >= 4, "the run did not start its three children"
-    time.sleep(1.0)
-    os.killpg(proc.pid, signal.SIGINT)
-    proc.wait(30)
-    assert proc.returncode == 130
-    time.sleep(0.5)
-    assert _session_members(proc.pid) == []
-    assert "Traceback" not in proc.stderr.read().decode()
-    assert not (tmp_path / "o").exists()  # an interrupted run leaves no half-written results

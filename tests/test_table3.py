@@ -13,7 +13,7 @@ from calibration.summary import Series, ecu_series, fault_count, following_error
 from conftest import lead_ahead_scenario, sil_summary
 from vehicle_sim import scenario as scenarios
 
-TABLE3 = [n for n in scenarios.builtin_names() if not n.startswith("lead-sinusoidal")]
+TABLE3 = scenarios.table3_names()
 G = 9.80665
 
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from hilbase.errors import UserError
-from hilbase.params import from_mapping, param, read_toml
+from hilbase.params import check_text, from_mapping, param, read_toml
 from vehicle_sim.sensors import SensorNoise
 
 LANES = (-1, 0, 1)
@@ -72,6 +72,40 @@ class TakeOverParams:
     margin_mps2: float = param(1.0, 0.0, 5.0, "m/s^2", "braking this much harder than stopping 2 m behind needs")
 
 
+FAULT_FRAME_KINDS = ("drop-one", "drop-burst", "lost", "delay", "bad-crc", "frozen", "frozen-data", "out-of-range",
+                     "second-sender")
+FAULT_BUS_KINDS = ("babble", "ecu-silent", "sensors-silent")
+FAULT_KINDS = FAULT_FRAME_KINDS + FAULT_BUS_KINDS
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultSpec:
+    """A fault to insert between the nodes and the bus (``[[faults]]``; see :mod:`calibration.inject`)."""
+
+    kind: str
+    frame: str | None = None     # the message, for the per-frame kinds
+    at_s: float = 10.0
+    duration_s: float = 1.0      # windowed kinds; lost, ecu-silent, sensors-silent last to the end
+    frames: int = 5              # drop-burst
+    delay_cycles: float = 1.0    # delay
+    babble_id: int = 0x001
+
+    def check(self, frames: tuple[str, ...]) -> None:
+        """Refuse a frame the network does not define (``frames``: its message names)."""
+        if self.frame is not None and self.frame not in frames:
+            raise UserError(f"fault '{self.label}': unknown frame '{self.frame}'; known: {', '.join(frames)}")
+
+    @property
+    def label(self) -> str:
+        return f"{self.frame}/{self.kind}" if self.frame else self.kind
+
+    @property
+    def end_s(self) -> float:
+        if self.kind in ("lost", "ecu-silent", "sensors-silent"):
+            return math.inf
+        return self.at_s + self.duration_s
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -87,6 +121,7 @@ class Scenario:
     vehicle: str | None = None
     sensor_noise: SensorNoise = SensorNoise()
     takeover: TakeOverParams = TakeOverParams()
+    faults: tuple[FaultSpec, ...] = ()  # injected between the nodes and the bus (SIL only; calibration.inject)
 
     def grade_at(self, t_s: float) -> float:
         return float(np.interp(t_s, self.grade_t_s, self.grade))
@@ -131,6 +166,8 @@ class _Table:
         v, present = self._get(key, required, default)
         if present and not isinstance(v, str):
             raise UserError(f"'{self.where}{key}' must be a string, got {v!r}")
+        if present:
+            check_text(self.where + key, v)
         if present and choices is not None and v not in choices:
             raise UserError(f"'{self.where}{key}' = '{v}' is unknown; use one of: {', '.join(map(str, choices))}")
         return v
@@ -206,6 +243,20 @@ def _event(e: _Table, duration_s: float) -> DriverEvent:
     return DriverEvent(at, action, value, dur)
 
 
+def _fault(f: _Table, duration_s: float) -> FaultSpec:
+    kind = f.string("kind", choices=FAULT_KINDS)
+    frame = f.string("frame", required=kind in FAULT_FRAME_KINDS, default=None)
+    if frame is not None and kind not in FAULT_FRAME_KINDS:
+        raise UserError(f"'{f.where}frame': fault '{kind}' acts on the bus, not on one frame; remove 'frame'")
+    spec = FaultSpec(kind=kind, frame=frame, at_s=f.number("at_s", 0.0, duration_s),
+                     duration_s=f.number("duration_s", 0.0, 3600.0, required=False, default=1.0),
+                     frames=f.number("frames", 1, 10_000, required=False, default=5, integer=True),
+                     delay_cycles=f.number("delay_cycles", 0.0, 100.0, required=False, default=1.0),
+                     babble_id=f.number("babble_id", 0, 0x7FF, required=False, default=1, integer=True))
+    f.done()
+    return spec
+
+
 def _check_presses(events: tuple[DriverEvent, ...], engaged: bool) -> None:
     """Two presses of one button closer than a press lasts would merge into one: refuse them."""
     last = {"set": (0.0, "the press of Set at t = 0 (engaged = true)")} if engaged else {}
@@ -244,6 +295,7 @@ def parse(data: dict, source: str) -> Scenario:
         sigmas = {k: v for k, v in sensors.data.items() if k not in sensors.used}
         sensor_noise = from_mapping(SensorNoise, sigmas, "sensors.")
         sensors.used.update(sigmas)
+        faults = tuple(_fault(f, duration) for f in top.tables("faults"))
         driver = top.table("driver", required=False)
         takeover = from_mapping(TakeOverParams, driver.data, "driver.")
         driver.used.update(driver.data)
@@ -252,7 +304,7 @@ def parse(data: dict, source: str) -> Scenario:
     except UserError as e:
         raise UserError(f"{source}: {e}") from None
     return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle,
-                    sensor_noise, takeover)
+                    sensor_noise, takeover, faults)
 
 
 def _builtin_dir():
@@ -261,6 +313,11 @@ def _builtin_dir():
 
 def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def table3_names() -> list[str]:
+    """The built-ins that are the report's Table 3 rows: all but the sinusoidal lead of Fig. 20."""
+    return [n for n in builtin_names() if not n.startswith("lead-sinusoidal")]
 
 
 def load(name_or_path: str | os.PathLike) -> Scenario:
