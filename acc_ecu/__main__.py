@@ -10,6 +10,8 @@ from acc_ecu.runtime import run
 from acc_ecu.tick import tick_option
 from dbc import Network
 from dbc.bus import open_bus, resolve
+from embedded_bus.client import node_stats
+from embedded_bus.stats import episodes_json
 from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.lifeline import watch_parent
 from hilbase.usage import Usage, write_json
@@ -42,15 +44,14 @@ def main(interface, channel, bitrate, tick_s, params_path, controller, dbc_path,
         bus.shutdown()
     summary = stats.summary()
     if stats_out:
-        node_stats = getattr(bus, "stats", None)
-        write_json(stats_out, {
-            "tick": summary,
-            "late_ticks": [{"epoch_s": t, "late_ms": late * 1e3} for t, late in stats.late_episodes(LATE_TICK_S)],
-            "supervision": node.supervision_summary(),
-            "bus": node_stats.summary() if hasattr(node_stats, "summary") else None,
-            "usage": usage.summary()})
+        write_json(stats_out, {"tick": summary, "late_ticks": episodes_json(stats.late_episodes(LATE_TICK_S)),
+                               "supervision": node.supervision_summary(), "bus": node_stats(bus),
+                               "usage": usage.summary(), "error": stats.error})
     click.echo(f"ecu: {summary['ticks']} ticks, period {summary['period_mean_ms']:.3f} ms, "
                f"jitter p99 {summary['jitter_p99_ms']:.3f} ms, overruns {summary['overruns']}", err=True)
+    if stats.error:
+        click.echo(f"error: lost the bus: {stats.error}", err=True)
+        return 1
 
 
 if __name__ == "__main__":

@@ -186,7 +186,7 @@ class EcuNode:
 
     def supervision_summary(self) -> dict:
         """What the supervision saw, for the run's record: E2E checks per input, id conflicts, verdict changes."""
-        return {"checks": {n: {c.value: k for c, k in m.counts.items()} for n, m in self.monitors.items()},
+        return {"checks": {n: m.checks_json() for n, m in self.monitors.items()},
                 "id_conflicts": self.id_conflicts,
                 "verdicts": [{"t_s": v.t_s, "fault": v.fault.name, "source": v.source.name,
                               "degraded": v.degraded.name} for v in self.verdicts[-1000:]]}

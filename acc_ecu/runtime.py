@@ -20,20 +20,24 @@ from hilbase.ticker import StopFlag, Ticker, TickStats
 
 def run(bus: can.BusABC, node: EcuNode, duration_s: float | None = None,
         on_ready=None) -> TickStats:
-    """Run until stopped (or for ``duration_s`` of wall time); return the tick statistics."""
+    """Run until stopped (or for ``duration_s`` of wall time, or until the bus fails: then ``error`` is set);
+    return the tick statistics."""
     flag = StopFlag()
     ticker = Ticker(node.tick_s)
     if on_ready is not None:
         on_ready()
     ticks = 0
-    while not flag.stop:
-        t = ticker.wait()
-        if duration_s is not None and t >= duration_s:
-            break
-        now = ticks * node.tick_s
-        ticks += 1
-        while (msg := bus.recv(0.0)) is not None:
-            node.receive(msg, now)
-        for frame in node.tick(now, time.time()):
-            bus.send(frame)
+    try:
+        while not flag.stop:
+            t = ticker.wait()
+            if duration_s is not None and t >= duration_s:
+                break
+            now = ticks * node.tick_s
+            ticks += 1
+            while (msg := bus.recv(0.0)) is not None:
+                node.receive(msg, now)
+            for frame in node.tick(now, time.time()):
+                bus.send(frame)
+    except can.CanError as e:  # the bus went away: stop, and still report
+        ticker.stats.error = str(e)
     return ticker.stats

@@ -71,7 +71,6 @@ class Injector:
         self._state = {s: _State() for s in specs}
         self._spoofer = network.transmitter()
         self._next_babble = {s: s.at_s for s in specs if s.kind == "babble"}
-        self._sent_by = {"sim": frozenset(n for n in network.names if n not in ECU_FRAMES), "ecu": frozenset(ECU_FRAMES)}
         self.dropped = 0
         self.altered = 0
         self.added = 0
@@ -80,7 +79,7 @@ class Injector:
         """For frozen data: the frames the sender really sent meanwhile (the first is the frozen one)."""
         return self._state[spec].originals
 
-    def _applies(self, spec: FaultSpec, name: str | None, source: str) -> bool:
+    def _applies(self, spec: FaultSpec, name: str | None) -> bool:
         if spec.kind == "ecu-silent":
             return name in ECU_FRAMES
         if spec.kind == "sensors-silent":
@@ -95,18 +94,16 @@ class Injector:
             t = m.timestamp
             item: tuple[float, can.Message, str] | None = (t, m, source)
             for spec in self.specs:
-                if item is None or not self._applies(spec, name, source):
+                if item is None or not self._applies(spec, name):
                     continue
                 if spec.at_s <= t < spec.end_s:
-                    item = self._apply(spec, item, out)
+                    item = self._apply(spec, item)
                 elif spec.kind == "delay" and t >= spec.end_s and self._state[spec].last_release_s > t:
                     item = self._queue_behind(spec, item)  # after the window: no overtaking the delayed
             if item is not None:
                 out.append(item)
         for spec in self.specs:  # frames held back, and other senders' frames, due in this window
             state = self._state[spec]
-            if spec.frame is not None and spec.frame not in self._sent_by[source]:
-                continue
             while state.held and state.held[0][0] <= t_to_s:
                 out.append(state.held.pop(0))
             if spec.kind == "babble" and source == "sim":
@@ -114,8 +111,7 @@ class Injector:
         out.sort(key=lambda x: x[0])
         return out
 
-    def _apply(self, spec: FaultSpec, item: tuple[float, can.Message, str],
-               out: list) -> tuple[float, can.Message, str] | None:
+    def _apply(self, spec: FaultSpec, item: tuple[float, can.Message, str]) -> tuple[float, can.Message, str] | None:
         t, m, source = item
         state = self._state[spec]
         state.seen += 1
@@ -155,6 +151,7 @@ class Injector:
         return item
 
     def _queue_behind(self, spec: FaultSpec, item: tuple[float, can.Message, str]) -> None:
+        """A frame after the delay window waits behind the ones still held: a gateway does not reorder."""
         state = self._state[spec]
         state.held.append((state.last_release_s, item[1], item[2]))
         return None

@@ -27,9 +27,12 @@ import can
 from calibration.tracefile import TraceWriter
 from dbc import Network
 from dbc.bus import EMBEDDED, BusSpec, open_bus
+from embedded_bus.client import node_stats
 from hilbase.errors import UserError
 from hilbase.lifeline import Lifeline, exited_by
 
+_RESULTS = {"truth": "truth.npz", "ecu_stats": "ecu_stats.json", "sim_stats": "sim_stats.json",
+            "bus_stats": "bus_stats.json"}
 READY_TIMEOUT_S = 60.0   # the ECU designs its controllers before its first tick: seconds on a slow PC
 WATCH_S = 0.1
 STOP_TIMEOUT_S = 5.0
@@ -65,7 +68,6 @@ class Outcome:
     reason: str | None = None
     reason_epoch_s: float | None = None  # when this process found it out
     interrupted: str | None = None   # "SIGINT" or "SIGTERM" when the user stopped it
-    frames_logged: int = 0
     files: dict[str, Path] = field(default_factory=dict)  # what the children left: truth, *_stats
     node_stats: dict | None = None   # this process's view of the bus (embedded bus: latencies, gaps per id)
 
@@ -83,6 +85,7 @@ class _Watch(can.Listener):
 
     def on_error(self, exc: Exception) -> None:
         self.error = exc
+        time.sleep(WATCH_S)  # the notifier retries a dead bus at once: no busy loop until the run stops it
 
 
 @dataclass
@@ -91,11 +94,19 @@ class _Child:
     proc: subprocess.Popen
     log: Path
 
+    def _lines(self) -> list[str]:
+        return [l for l in self.log.read_text(errors="replace").splitlines() if l.strip()] if self.log.exists() else []
+
     def error_line(self) -> str:
-        """The child's own last ``error:`` line, if it printed one."""
-        lines = self.log.read_text(errors="replace").splitlines() if self.log.exists() else []
-        err = [l.removeprefix("error: ") for l in lines if l.startswith("error:")]
+        """The child's own last ``error:`` line, if it printed one, else where to look."""
+        err = [l.removeprefix("error: ") for l in self._lines() if l.startswith("error:")]
         return f" ({err[-1]})" if err else f" (see {self.log.name})"
+
+    def last_line(self) -> str:
+        """What the child said last (its error, or the last line of a traceback), for when its log goes too."""
+        lines = self._lines()
+        err = [l.removeprefix("error: ") for l in lines if l.startswith("error:")]
+        return err[-1] if err else (lines[-1].strip() if lines else exited_by(self.proc))
 
 
 def _stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = STOP_TIMEOUT_S) -> None:
@@ -120,9 +131,8 @@ class RealtimeRun:
     """:meth:`open` (may raise UserError: nothing started yet), then :meth:`run` (never raises for a failed
     child: the outcome says what happened)."""
 
-    def __init__(self, cfg: RealtimeConfig):
-        self.cfg = cfg
-        self.network = Network.load(cfg.dbc_path)
+    def __init__(self, cfg: RealtimeConfig, network: Network):
+        self.cfg, self.network = cfg, network
         self.lifeline = Lifeline()
         self.children: list[_Child] = []
         self.bus_child: _Child | None = None
@@ -136,21 +146,27 @@ class RealtimeRun:
         return _Child(name, proc, log)
 
     def open(self) -> None:
-        """Start the embedded bus if asked for, and connect this process to the bus."""
+        """Start the embedded bus if asked for, and connect this process to the bus; on any failure nothing
+        is left running."""
         out = self.cfg.out_dir
-        if self.spec.needs_server:
-            args = ["--host", "127.0.0.1", "--port", "0", "--stats-out", str(out / "bus_stats.json")]
-            if self.spec.bitrate is not None:
-                args += ["-b", str(self.spec.bitrate)]
-            self.bus_child = self._python("embedded bus", "embedded_bus", args, out / "bus.log", stdout=subprocess.PIPE)
-            line = self._first_line(self.bus_child, 30.0)
-            if not line:
-                self.close()
-                raise UserError(f"the embedded bus did not start{self.bus_child.error_line()}")
-            self.spec = BusSpec(EMBEDDED, line, self.spec.bitrate)
+        for name in (*_RESULTS.values(), self.cfg.trace_path.name):  # a reused folder: no file of an older run
+            (out / name).unlink(missing_ok=True)
         try:
+            if self.spec.needs_server:
+                args = ["--host", "127.0.0.1", "--port", "0", "--stats-out", str(out / "bus_stats.json")]
+                if self.spec.bitrate is not None:
+                    args += ["-b", str(self.spec.bitrate)]
+                self.bus_child = self._python("embedded bus", "embedded_bus", args, out / "bus.log",
+                                              stdout=subprocess.PIPE)
+                line = self._first_line(self.bus_child, 30.0)
+                if not line:
+                    raise UserError(f"the embedded bus did not start: {self.bus_child.last_line()}")
+                self.spec = BusSpec(EMBEDDED, line, self.spec.bitrate)
             self.bus = open_bus(self.spec)
-        except UserError:
+        except OSError as e:
+            self.close()
+            raise UserError(f"cannot start the run in {out}: {e.strerror or e}") from None
+        except BaseException:
             self.close()
             raise
 
@@ -166,7 +182,7 @@ class RealtimeRun:
         notifier = can.Notifier(self.bus, [trace, watch], timeout=0.1)
         previous_term = signal.signal(signal.SIGTERM, _raise_interrupted)
         try:
-            out.reason = self._start_and_watch(trace, watch)
+            out.reason = self._start_and_watch(watch)
         except (KeyboardInterrupt, Interrupted) as e:
             out.interrupted = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
             out.reason = f"interrupted ({'Ctrl-C' if out.interrupted == 'SIGINT' else out.interrupted})"
@@ -178,19 +194,15 @@ class RealtimeRun:
                 for child in reversed(self.children):  # simulator first: it writes the truth on the way out
                     _stop(child.proc)
                 notifier.stop()   # also stops its listeners: the trace is complete and closed
-                out.frames_logged = trace.frames
-                stats = getattr(self.bus, "stats", None)
-                out.node_stats = stats.summary() if hasattr(stats, "summary") else None
+                out.node_stats = node_stats(self.bus) if self.bus is not None else None
                 self.close()
             finally:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, previous_term)
-        names = {"truth": "truth.npz", "ecu_stats": "ecu_stats.json", "sim_stats": "sim_stats.json",
-                 "bus_stats": "bus_stats.json"}
-        out.files = {k: cfg.out_dir / v for k, v in names.items() if (cfg.out_dir / v).exists()}
+        out.files = {k: cfg.out_dir / v for k, v in _RESULTS.items() if (cfg.out_dir / v).exists()}
         return out
 
-    def _start_and_watch(self, trace: TraceWriter, watch: _Watch) -> str | None:
+    def _start_and_watch(self, watch: _Watch) -> str | None:
         """Start ECU and simulator, watch until the simulator is done; the reason the run failed, or None."""
         cfg, out = self.cfg, self.cfg.out_dir
         common = [*self.spec.args(), *(["--dbc", cfg.dbc_path] if cfg.dbc_path else [])]
@@ -225,7 +237,6 @@ class RealtimeRun:
                 return f"lost the bus ({self.spec.describe()}) at t = {time.monotonic() - t0:.1f} s: {watch.error}"
             if time.monotonic() - t0 > limit:
                 return f"the simulator did not finish within {limit:.0f} s"
-            trace.flush_if_due()
             time.sleep(WATCH_S)
 
     def _dead(self) -> str | None:

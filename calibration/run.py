@@ -17,6 +17,7 @@ import json
 import re
 import shutil
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,7 +106,7 @@ def execute(req: RunRequest) -> RunResult:
         run = launch.RealtimeRun(launch.RealtimeConfig(
             bus=req.bus, scenario=_scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
             duration_s=sc.duration_s, params_path=req.params_path, controller=req.controller, vehicle=req.vehicle,
-            no_noise=req.no_noise, dbc_path=req.dbc_path))
+            no_noise=req.no_noise, dbc_path=req.dbc_path), network)
         try:
             run.open()
         except UserError:
@@ -126,7 +127,10 @@ def _scenario_arg(name: str) -> str:
 def _realtime_data(outcome: launch.Outcome, trace: Path, usage: Usage) -> RunData:
     files = outcome.files
     stats = {k: json.loads(files[k].read_text()) for k in ("ecu_stats", "sim_stats", "bus_stats") if k in files}
-    truth, meta = truth_file.load(files["truth"]) if "truth" in files else ({}, {})
+    try:
+        truth, meta = truth_file.load(files["truth"]) if "truth" in files else ({}, {})
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # cut short: the trace tells the rest
+        truth, meta = {}, {}
     frames = _read_trace(trace)
     tick = stats.get("ecu_stats", {}).get("tick")
     processes = {"acc-hil": usage.summary(),

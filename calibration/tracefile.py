@@ -12,7 +12,6 @@ last one is older than ``flush_s``; what is on disk then reads back with
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import can
@@ -34,36 +33,40 @@ class _BLF(can.BLFWriter):
 
 
 class TraceWriter(can.Listener):
-    """A python-can listener writing ``path`` in the format of its suffix, flushed every ``flush_s``."""
+    """A python-can listener writing ``path`` in the format of its suffix, flushed every ``flush_s``.
+
+    The flushes run in a thread of their own: never in the main thread, where a signal (Ctrl-C, a
+    SIGTERM handler) could interrupt one half-way and leave the file position in the header.
+    """
 
     def __init__(self, path: str | Path, flush_s: float = FLUSH_S):
         self.path = Path(path)
         self._writer = _BLF(self.path) if self.path.suffix.lower() == ".blf" else can.Logger(str(self.path))
-        self._flush_s = flush_s
-        self._last = time.monotonic()
         self._dirty = False
         self._lock = threading.Lock()
-        self.frames = 0
+        self._stopped = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_every, args=(flush_s,), name="trace-flush", daemon=True)
+        self._flusher.start()
 
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
             self._writer.on_message_received(msg)
-            self.frames += 1
             self._dirty = True
-        self.flush_if_due()
 
-    def flush_if_due(self) -> None:
-        """Flush if the last flush is older than ``flush_s``; safe to call from any thread."""
-        if not self._dirty or time.monotonic() - self._last < self._flush_s:
-            return
-        with self._lock:
-            writer = self._writer
-            if isinstance(writer, _BLF):
-                writer.flush_now()
-            else:
-                writer.file.flush()
-            self._last, self._dirty = time.monotonic(), False
+    def _flush_every(self, flush_s: float) -> None:
+        while not self._stopped.wait(flush_s):
+            with self._lock:
+                if not self._dirty:
+                    continue
+                writer = self._writer
+                if isinstance(writer, _BLF):
+                    writer.flush_now()
+                else:
+                    writer.file.flush()
+                self._dirty = False
 
     def stop(self) -> None:
+        self._stopped.set()
+        self._flusher.join()
         with self._lock:
             self._writer.stop()

@@ -215,6 +215,10 @@ class InputMonitor:
             self.transitions.append(Transition(now_s, self.name, *verdict))
         return verdict
 
+    def checks_json(self) -> dict[str, int]:
+        """How many frames had each check outcome, for a run's record."""
+        return {c.value: k for c, k in self.counts.items()}
+
     def _dominant_error(self) -> Reason:
         errors = collections.Counter(c for c in self._window if c.error)
         return _REASON_OF[errors.most_common(1)[0][0]] if errors else Reason.SEQUENCE

@@ -26,12 +26,16 @@ def bus_server_options(f):
 
 def start(host: str, port: int, bitrate: int, queue_depth: int, stats_out: str | None) -> None:
     """Serve until SIGTERM/SIGINT (or the death of a parent that started us with a lifeline)."""
-    from embedded_bus.server import serve
+    from embedded_bus.server import EmbeddedServer, serve
     watch_parent()
     try:
-        serve(host, port, bitrate, queue_depth, stats_out)
+        server = EmbeddedServer(host, port, bitrate, queue_depth)
     except OSError as e:
         raise UserError(f"cannot start the embedded bus on {host}:{port}: {e.strerror or e}") from None
+    try:
+        serve(server, stats_out)
+    except OSError as e:
+        raise UserError(f"the embedded bus on {server.channel} stopped: {e.strerror or e}") from None
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})

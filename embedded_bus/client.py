@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import select
 import socket
+import threading
 import time
 from collections import deque
 
@@ -60,6 +61,12 @@ class NodeStats:
                 "gaps": self.gaps.to_json()}
 
 
+def node_stats(bus: BusABC) -> dict | None:
+    """What a bus connection measured, if it is an embedded-bus node (other interfaces measure nothing)."""
+    stats = getattr(bus, "stats", None)
+    return stats.summary() if isinstance(stats, NodeStats) else None
+
+
 class EmbeddedBus(BusABC):
     """A node on the embedded bus; ``channel`` is the server's ``HOST:PORT``."""
 
@@ -85,6 +92,8 @@ class EmbeddedBus(BusABC):
         sock.setblocking(False)
         self._sock = sock
         self._buf = bytearray()
+        self._unsent = b""               # the tail of a record a timed-out send left half written
+        self._send_lock = threading.Lock()  # records from two sending threads must not interleave
         self._ready: deque[Message] = deque()
         self._own = receive_own_messages
         self.bitrate, self.queue_depth = server_bitrate, queue_depth
@@ -115,7 +124,10 @@ class EmbeddedBus(BusABC):
         now = time.time()
         word = protocol.pack_id(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame)
         record = protocol.RECORD.pack(now, 0.0, word, msg.dlc, bytes(msg.data))
-        self._send_all(record, timeout)
+        with self._send_lock:
+            if self._unsent:
+                self._unsent = self._send_all(self._unsent, None)
+            self._unsent = self._send_all(record, timeout)
         self.stats.frames_tx += 1
         if self._own:
             own = Message(timestamp=now, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
@@ -123,8 +135,10 @@ class EmbeddedBus(BusABC):
                           is_rx=False)
             self._ready.append(own)
 
-    def _send_all(self, data: bytes, timeout: float | None) -> None:
-        """Write all of ``data``; the socket stays non-blocking, since another thread may be receiving."""
+    def _send_all(self, data: bytes, timeout: float | None) -> bytes:
+        """Write ``data``; the socket stays non-blocking, since another thread may be receiving. On a timeout
+        with nothing written, raise; with part of a record written, return the rest, to go first next time
+        (the stream must stay aligned on records)."""
         view = memoryview(data)
         deadline = None if timeout is None else time.monotonic() + timeout
         while view:
@@ -137,20 +151,26 @@ class EmbeddedBus(BusABC):
                 raise CanOperationError(f"lost the embedded bus at {self.channel}: {e.strerror or e}") from None
             wait = None if deadline is None else deadline - time.monotonic()
             if wait is not None and wait <= 0:
+                if len(view) < len(data):
+                    return bytes(view)
                 raise CanOperationError(f"the embedded bus at {self.channel} did not take the frame in time")
             select.select([], [self._sock], [], wait)
+        return b""
 
     def _fill(self) -> bool:
-        """Read what the socket has; False if the server went away."""
+        """Read what the socket has; False if the server went away (after taking what came before)."""
+        alive = True
         while True:
             try:
                 chunk = self._sock.recv(1 << 16)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
-                return False
+                alive = False
+                break
             if not chunk:
-                return False
+                alive = False
+                break
             self._buf += chunk
             if len(chunk) < 1 << 16:
                 break
@@ -172,7 +192,7 @@ class EmbeddedBus(BusABC):
                                            is_remote_frame=remote, dlc=dlc, data=data[:dlc],
                                            channel=self.channel, is_rx=True))
             del self._buf[:whole]
-        return True
+        return alive
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._ready:
@@ -186,10 +206,11 @@ class EmbeddedBus(BusABC):
                 readable = []
             except (OSError, ValueError):  # closed under us (shutdown from another thread)
                 raise CanOperationError(f"the embedded bus connection to {self.channel} is closed") from None
-            if readable and not self._fill():
-                raise CanOperationError(f"the embedded bus at {self.channel} went away")
+            alive = self._fill() if readable else True
             if self._ready:
                 return self._ready.popleft(), False
+            if not alive:
+                raise CanOperationError(f"the embedded bus at {self.channel} went away")
             if deadline is not None and time.monotonic() >= deadline:
                 return None, False
 

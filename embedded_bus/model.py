@@ -120,10 +120,11 @@ class BusModel(Generic[F, S]):
         """Put a frame in ``source``'s transmit queue at ``t_s``; False if that queue was full (dropped).
 
         Whatever would have started on the bus before ``t_s`` starts first, so a queue is judged as it
-        stands at ``t_s`` however the caller batches its offers.
+        stands at ``t_s`` however the caller batches its offers; frames offered at the same instant
+        still contend by id.
         """
         t_s = max(t_s, self._last_offer_s)
-        self._run(t_s)
+        self._run(t_s, strict=True)
         if self.queued.get(source, 0) >= self.queue_depth:
             self.dropped[source] = self.dropped.get(source, 0) + 1
             return False
@@ -137,8 +138,6 @@ class BusModel(Generic[F, S]):
 
     def next_start_s(self) -> float | None:
         """When the next pending frame will start, if nothing else arrives; ``None`` if none is pending."""
-        if self._started:
-            return self._started[0].start_s
         if self._contenders:
             return max(self.busy_until_s, self._contenders[0][2])
         if self._arrivals:
@@ -154,7 +153,8 @@ class BusModel(Generic[F, S]):
         out, self._started = self._started, []
         return out
 
-    def _run(self, until_s: float) -> None:
+    def _run(self, until_s: float, strict: bool = False) -> None:
+        """Start every frame due to start at ``until_s`` (``strict``: before it) on the bus."""
         out = self._started
         arrivals, contenders = self._arrivals, self._contenders
         while True:
@@ -163,7 +163,7 @@ class BusModel(Generic[F, S]):
                 if not arrivals:
                     break
                 t_free = max(t_free, arrivals[0][0])
-            if t_free > until_s:
+            if t_free > until_s or (strict and t_free == until_s):
                 break
             while arrivals and arrivals[0][0] <= t_free:
                 t, seq, key, frame, source = arrivals.popleft()

@@ -14,6 +14,7 @@ never the bus for the others.
 
 from __future__ import annotations
 
+import itertools
 import select
 import signal
 import socket
@@ -23,7 +24,7 @@ from pathlib import Path
 
 from embedded_bus import protocol
 from embedded_bus.model import DEFAULT_BITRATE, DEFAULT_QUEUE_DEPTH, BusModel
-from embedded_bus.stats import Gaps, Histogram
+from embedded_bus.stats import Gaps, Histogram, episodes_json
 from hilbase.usage import Usage, write_json
 
 _READ_CHUNK = 1 << 16
@@ -35,6 +36,7 @@ _RCVBUF_BYTES = 32 * 1024          # about 1000 frames: a few ms of reading
 
 @dataclass
 class _Node:
+    key: int  # never reused (file descriptors are): the bus model's source of this node's frames
     sock: socket.socket
     name: str
     inbuf: bytearray = field(default_factory=bytearray)
@@ -65,7 +67,9 @@ class EmbeddedServer:
         self.host, self.port = self._listen.getsockname()[:2]
         self.bitrate, self.queue_depth = bitrate, queue_depth
         self.model: BusModel[bytes, int] = BusModel(bitrate, queue_depth)
-        self._nodes: dict[int, _Node] = {}
+        self._nodes: dict[socket.socket, _Node] = {}
+        self._by_key: dict[int, _Node] = {}
+        self._keys = itertools.count(1)
         self._gone: list[_Node] = []
         self._hello = protocol.HELLO.pack(protocol.MAGIC, protocol.VERSION, bitrate, queue_depth)
         self._stopping = False
@@ -104,67 +108,73 @@ class EmbeddedServer:
         except InterruptedError:  # a signal: look at the stop flag
             return
         now = time.monotonic()
-        if nxt is not None and now - nxt > _LATE_WAKE_S:
-            self.late_wakes.append((time.time(), now - nxt))
+        if nxt is not None and now - nxt > _LATE_WAKE_S:  # logged by when the stall began
+            self.late_wakes.append((time.time() - (now - nxt), now - nxt))
             del self.late_wakes[:-1000]
         for sock in readable:
             if sock is self._listen:
                 self._accept()
-            else:
-                self._read(self._nodes.get(sock.fileno()), now)
+            elif sock in self._nodes:
+                self._read(self._nodes[sock], now)
         self._hand_over(time.monotonic())
         for node in list(self._nodes.values()):
             if node.outbuf:
                 self._write(node)
 
     def _accept(self) -> None:
+        """One connection; anything going wrong with it (reset before accept, no fds left) costs only it."""
         try:
             sock, peer = self._listen.accept()
-        except (BlockingIOError, InterruptedError):
+        except OSError:
             return
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.setblocking(False)
-        node = _Node(sock, f"{peer[0]}:{peer[1]}")
+        try:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            return
+        node = _Node(next(self._keys), sock, f"{peer[0]}:{peer[1]}")
         node.outbuf += self._hello
-        self._nodes[sock.fileno()] = node
+        self._nodes[sock] = node
+        self._by_key[node.key] = node
 
     def _drop(self, node: _Node) -> None:
-        self._nodes.pop(node.sock.fileno(), None)
+        self._nodes.pop(node.sock, None)
+        self._by_key.pop(node.key, None)
         node.sock.close()
         self._gone.append(node)
         del self._gone[:-100]
 
-    def _read(self, node: _Node | None, now: float) -> None:
-        if node is None:
-            return
+    def _read(self, node: _Node, now: float) -> None:
+        closed = False
         while True:
             try:
                 chunk = node.sock.recv(_READ_CHUNK)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
-                self._drop(node)
-                return
+                closed = True
+                break
             if not chunk:
-                self._drop(node)
-                return
+                closed = True
+                break
             node.inbuf += chunk
             if len(chunk) < _READ_CHUNK:
                 break
         size = protocol.RECORD.size
         whole = len(node.inbuf) // size * size
-        if not whole:
-            return
-        wall = time.time()
-        key = node.sock.fileno()
-        for offset in range(0, whole, size):
-            record = bytes(node.inbuf[offset:offset + size])
-            sent, _, word, dlc, _ = protocol.RECORD.unpack(record)
-            frame_id, extended, _ = protocol.unpack_id(word)
-            node.frames_in += 1
-            if self.model.offer(now, frame_id, dlc, record, key, extended):
-                self.arrival_gaps.add(frame_id, wall)
-        del node.inbuf[:whole]
+        if whole:  # what arrived before a disconnect still goes on the bus
+            wall = time.time()
+            for offset in range(0, whole, size):
+                record = bytes(node.inbuf[offset:offset + size])
+                sent, _, word, dlc, _ = protocol.RECORD.unpack(record)
+                frame_id, extended, _ = protocol.unpack_id(word)
+                node.frames_in += 1
+                if self.model.offer(now, frame_id, dlc, record, node.key, extended):
+                    self.arrival_gaps.add(frame_id, wall)
+            del node.inbuf[:whole]
+        if closed:
+            self._drop(node)
 
     def _hand_over(self, now: float) -> None:
         deliveries = self.model.advance(now)
@@ -178,8 +188,8 @@ class EmbeddedServer:
             record = protocol.RECORD.pack(sent, wall, word, dlc, data)
             self.queue_delay.add(d.queued_s)
             self.bus_gaps.add(word & protocol.ID_MASK, wall)
-            for key, node in self._nodes.items():
-                if key == d.source:
+            for node in self._nodes.values():
+                if node.key == d.source:
                     continue
                 if len(node.outbuf) >= _RX_BUFFER_FRAMES * protocol.RECORD.size:
                     node.rx_overruns += 1
@@ -201,16 +211,14 @@ class EmbeddedServer:
         """Bus load, drops, queueing delay, gaps per id, and the server's own stalls and CPU use."""
         return {"bus": self.model.summary(), "queue_delay": self.queue_delay.summary_ms(),
                 "arrival_gaps": self.arrival_gaps.to_json(), "bus_gaps": self.bus_gaps.to_json(),
-                "late_wakes": [{"epoch_s": t, "late_ms": d * 1e3} for t, d in self.late_wakes],
+                "late_wakes": episodes_json(self.late_wakes),
                 "nodes": [{"name": n.name, "frames_in": n.frames_in, "frames_out": n.frames_out,
                            "rx_overruns": n.rx_overruns} for n in [*self._gone, *self._nodes.values()]],
                 "usage": self.usage.summary()}
 
 
-def serve(host: str = "127.0.0.1", port: int = 0, bitrate: int = DEFAULT_BITRATE,
-          queue_depth: int = DEFAULT_QUEUE_DEPTH, stats_out: str | Path | None = None) -> None:
-    """Start the bus, print its channel on one line (for a parent process to read), serve until stopped."""
-    server = EmbeddedServer(host, port, bitrate, queue_depth)
+def serve(server: EmbeddedServer, stats_out: str | Path | None = None) -> None:
+    """Print the channel on one line (for a parent process to read), serve until stopped, write the stats."""
     print(server.channel, flush=True)
     try:
         server.serve_forever()

@@ -36,11 +36,14 @@ class Histogram:
             self.min_s = x_s
 
     def remove(self, x_s: float) -> None:
-        """Take one sample of ``x_s`` out again (to look at a distribution without some known episodes)."""
+        """Take one sample of ``x_s`` out again (to look at a distribution without some known episodes);
+        the maximum becomes the upper edge of the highest bin left."""
         k = bisect.bisect_right(self._edges, x_s)
         if self._counts[k]:
             self._counts[k] -= 1
             self.n -= 1
+            top = max((j for j, c in enumerate(self._counts) if c), default=None)
+            self.max_s = 0.0 if top is None else min(self.max_s, self._edges[min(top, len(self._edges) - 1)])
 
     def merge(self, other: "Histogram") -> None:
         for k, c in enumerate(other._counts):
@@ -80,6 +83,11 @@ class Histogram:
         ms = 1e3
         return {"n": self.n, "p50_ms": self.quantile(0.5) * ms, "p99_ms": self.quantile(0.99) * ms,
                 "p9999_ms": self.quantile(0.9999) * ms, "max_ms": self.max_s * ms}
+
+
+def episodes_json(episodes: list[tuple[float, float]], keep: int = 1000) -> list[dict]:
+    """(start epoch s, duration s) episodes of a loop being held up, as JSON, the last ``keep``."""
+    return [{"epoch_s": t, "late_ms": d * 1e3} for t, d in episodes[-keep:]]
 
 
 @dataclass

@@ -28,15 +28,16 @@ class Lifeline:
         self._read, self._write = os.pipe()  # both non-inheritable; Popen's pass_fds hands the read end on
 
     def popen_kwargs(self) -> dict:
-        return {"pass_fds": (self._read,), "env": {**os.environ, ENV: str(self._read)}}
+        """For Popen: the read end, and a session of its own, so that a terminal's Ctrl-C reaches only the
+        parent, which then stops its children in order (the simulator first, the bus last)."""
+        return {"pass_fds": (self._read,), "env": {**os.environ, ENV: str(self._read)}, "start_new_session": True}
 
     def close(self) -> None:
-        """Cut the line on purpose (the children then stop), and free both ends."""
+        """Cut the line on purpose (the children then stop), and free both ends; once."""
         for fd in (self._write, self._read):
-            try:
+            if fd >= 0:
                 os.close(fd)
-            except OSError:
-                pass
+        self._read = self._write = -1
 
 
 def watch_parent() -> None:

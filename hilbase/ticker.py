@@ -26,6 +26,7 @@ class TickStats:
     overruns: int = 0
     clock: str = "wall"      # "wall": a real-time loop; "simulated": SIL, where only compute is real
     t0_epoch: float = 0.0    # wall-clock time of start 0 (real time)
+    error: str | None = None  # why the loop stopped early (the bus went away), if it did
 
     @classmethod
     def simulated(cls, period_s: float, compute_s: list[float]) -> "TickStats":
@@ -34,8 +35,10 @@ class TickStats:
                    sum(c > period_s for c in compute_s), "simulated")
 
     def late_episodes(self, threshold_s: float) -> list[tuple[float, float]]:
-        """(epoch s, lateness s) of every start later than ``threshold_s``: when this loop was held up."""
-        return [(self.t0_epoch + t, late) for t, late in zip(self.starts_s, self.lateness_s) if late > threshold_s]
+        """(epoch s when it began, duration s) of every start later than ``threshold_s``: when this loop
+        was held up."""
+        return [(self.t0_epoch + t - late, late) for t, late in zip(self.starts_s, self.lateness_s)
+                if late > threshold_s]
 
     def summary(self) -> dict[str, float | int | str]:
         """Period mean, jitter (|period - nominal|) p50/p99, lateness and compute p50/p99, in ms."""

@@ -41,6 +41,18 @@ def acc_hil(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subp
                           cwd=cwd, timeout=timeout, env=env)
 
 
+def flood(bus, seconds: float, frame_id: int = 0x001) -> tuple[float, float, int]:
+    """Send ``frame_id`` back to back for ``seconds``, as a babbling node does: (start, end epoch, frames sent)."""
+    import can
+    import time
+    t_start = time.time()
+    n = 0
+    while time.time() - t_start < seconds:
+        bus.send(can.Message(arbitration_id=frame_id, data=bytes(8), is_extended_id=False))
+        n += 1
+    return t_start, time.time(), n
+
+
 def write_scenario(path: Path, body: str) -> Path:
     path.write_text(body)
     return path

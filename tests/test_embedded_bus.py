@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import flood
 from embedded_bus.model import BusModel, frame_bits, trace_load
 
 BIT_S = 1 / 500_000
@@ -31,6 +32,13 @@ def test_an_idle_bus_hands_a_frame_over_at_once_and_is_busy_for_its_length():
     assert [(x.frame, x.start_s) for x in d] == [("a", 1.0)]
     d = bus.advance(1.0 + FRAME_S)
     assert [(x.frame, x.start_s) for x in d] == [("b", pytest.approx(1.0 + FRAME_S))]
+
+
+def test_frames_offered_at_the_same_instant_contend_by_id_whatever_the_order_of_offering():
+    bus = BusModel()
+    for frame_id in (0x302, 0x300, 0x301, 0x100):
+        bus.offer(2.0, frame_id, 8, frame_id, f"n{frame_id}")
+    assert [d.frame for d in bus.advance(3.0)] == [0x100, 0x300, 0x301, 0x302]
 
 
 def test_the_lowest_id_wins_whenever_the_bus_falls_idle():
@@ -138,12 +146,7 @@ def test_a_flooding_node_is_throttled_and_counted_and_the_bus_carries_no_more_th
                     received.append(m.timestamp)
         th = threading.Thread(target=listen)
         th.start()
-        t0 = time.time()
-        sent = 0
-        while time.time() - t0 < 1.0:
-            flooder.send(can.Message(arbitration_id=0x001, data=bytes(8), is_extended_id=False))
-            sent += 1
-        t_end = time.time()
+        t0, t_end, sent = flood(flooder, 1.0)
         time.sleep(0.5)
         stop.set()
         th.join()

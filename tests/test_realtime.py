@@ -8,8 +8,6 @@ clocks and bus latency.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import can
 import cantools

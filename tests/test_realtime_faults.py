@@ -13,7 +13,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import can
 import numpy as np
 import pytest
 
+from conftest import flood
 from dbc import Network
 from vehicle_sim.truth import load as load_truth
 
@@ -59,15 +59,17 @@ def _start(tmp_path: Path, duration: float, *extra: str) -> tuple[subprocess.Pop
     return proc, out
 
 
-def _members(sid: int) -> dict[int, str]:
-    """pid -> command line of every process in session ``sid``."""
+def _children(ppid: int) -> dict[int, str]:
+    """pid -> command line of every live child of ``ppid`` (the run's children have sessions of their own)."""
     out = {}
     for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
-                if os.getsid(int(entry)) == sid:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                state, parent = stat.rsplit(")", 1)[1].split()[:2]
+                if int(parent) == ppid and state != "Z":
                     out[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except (ProcessLookupError, PermissionError, FileNotFoundError):
+            except (OSError, ValueError, IndexError):
                 pass
     return out
 
@@ -75,23 +77,31 @@ def _members(sid: int) -> dict[int, str]:
 def _child(proc: subprocess.Popen, module: str, timeout_s: float = 60.0) -> int:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        for pid, cmd in _members(proc.pid).items():
+        for pid, cmd in _children(proc.pid).items():
             if f"-m {module} " in cmd + " ":
                 return pid
         time.sleep(0.1)
     raise AssertionError(f"no {module} child")
 
 
-def _running(proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    """Wait until the simulator runs (the run is under way) and one more second."""
+def _running(proc: subprocess.Popen, timeout_s: float = 60.0) -> list[int]:
+    """Wait until the simulator runs (the run is under way) and one more second; the run's children."""
     _child(proc, "vehicle_sim", timeout_s)
     time.sleep(1.0)
+    return list(_children(proc.pid))
 
 
-def _gone(sid: int, within_s: float) -> bool:
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _gone(pids: list[int], within_s: float) -> bool:
     deadline = time.monotonic() + within_s
     while time.monotonic() < deadline:
-        if not _members(sid):
+        if not any(_alive(p) for p in pids):
             return True
         time.sleep(0.05)
     return False
@@ -110,7 +120,7 @@ def _frames(path: Path) -> list[can.Message]:
 @pytest.mark.parametrize("victim, name", [("vehicle_sim", "simulator"), ("acc_ecu", "ECU")])
 def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_done(tmp_path, victim, name):
     proc, out = _start(tmp_path, 30.0)
-    _running(proc)
+    children = _running(proc)
     os.kill(_child(proc, victim), signal.SIGKILL)
     killed = time.time()
     _, err = proc.communicate(timeout=60)
@@ -118,7 +128,7 @@ def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_
     lines = [l for l in err.splitlines() if l.startswith("error:")]
     assert len(lines) == 1 and f"the {name} ended with signal SIGKILL" in lines[0] and "partial results" in lines[0]
     assert "Traceback" not in err
-    assert _gone(proc.pid, 2.0), _members(proc.pid)
+    assert _gone(children, 2.0)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and name in summary["incomplete_reason"]
     assert summary["supervision"]["failed_at_epoch_s"] - killed < 1.0  # noticed within a second
@@ -127,12 +137,12 @@ def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_
 
 def test_sigterm_to_the_parent_stops_the_run_as_ctrl_c_does(tmp_path):
     proc, out = _start(tmp_path, 30.0)
-    _running(proc)
+    children = _running(proc)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     assert "interrupted at t = " in err and "Traceback" not in err
-    assert _gone(proc.pid, 2.0)
+    assert _gone(children, 2.0)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and "SIGTERM" in summary["incomplete_reason"]
     assert 0.5 < summary["duration_s"] < 30.0  # the simulator wrote its truth up to where it was
@@ -142,25 +152,27 @@ def test_sigterm_to_the_parent_stops_the_run_as_ctrl_c_does(tmp_path):
 def test_ctrl_c_stops_every_child_and_keeps_trace_and_summary(tmp_path):
     """SIGINT to the foreground process group, as a terminal's Ctrl-C sends it."""
     proc, out = _start(tmp_path, 30.0)
-    _running(proc)
+    children = _running(proc)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert _gone(proc.pid, 2.0) and "Traceback" not in err
+    assert _gone(children, 2.0) and "Traceback" not in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and len(_frames(out / "trace.blf")) > 500
+    assert summary["duration_s"] > 0.5 and (out / "truth.npz").exists()  # the simulator stopped cleanly
+    for log in ("ecu.log", "sim.log", "bus.log"):
+        assert "Traceback" not in (out / log).read_text(), log
 
 
 def test_sigkill_of_the_parent_leaves_no_child_and_a_readable_trace(tmp_path):
     proc, out = _start(tmp_path, 30.0)
-    _running(proc)
+    children = _running(proc)
     time.sleep(2.0)
-    children = [pid for pid in _members(proc.pid) if pid != proc.pid]
     assert len(children) == 3  # bus, ECU, simulator
     proc.kill()
     killed_at = time.time()
     proc.communicate(timeout=10)
-    assert _gone(proc.pid, 2.0), _members(proc.pid)
+    assert _gone(children, 2.0), [c for c in children if _alive(c)]
     frames = _frames(out / "trace.blf")
     assert frames and frames[-1].timestamp > killed_at - 1.0  # readable up to within a second of the kill
 
@@ -173,11 +185,13 @@ def test_a_whole_machine_stall_is_not_an_input_fault_but_a_stalled_sender_is(tmp
     """SIGSTOP of every process of the run for 100 ms, three times, stalls it as the VM does: no fault.
     Then the simulator alone, for 300 ms: its frames are genuinely missing, and the ECU faults."""
     proc, out = _start(tmp_path, 12.0)
-    _running(proc)
+    everyone = [proc.pid, *_running(proc)]
     for _ in range(3):
-        os.killpg(proc.pid, signal.SIGSTOP)
+        for pid in everyone:
+            os.kill(pid, signal.SIGSTOP)
         time.sleep(0.1)
-        os.killpg(proc.pid, signal.SIGCONT)
+        for pid in everyone:
+            os.kill(pid, signal.SIGCONT)
         time.sleep(1.0)
     stall_end = time.time()
     sim = _child(proc, "vehicle_sim")
@@ -196,7 +210,7 @@ def test_a_whole_machine_stall_is_not_an_input_fault_but_a_stalled_sender_is(tmp
 
 
 def _channel(proc: subprocess.Popen) -> str:
-    cmd = _members(proc.pid)[_child(proc, "acc_ecu")].split()
+    cmd = _children(proc.pid)[_child(proc, "acc_ecu")].split()
     return cmd[cmd.index("-c") + 1]
 
 
@@ -239,20 +253,15 @@ def test_a_flood_starves_lower_ids_while_it_lasts_and_leaves_no_backlog(tmp_path
     proc, out = _start(tmp_path, 10.0)
     _running(proc)
     with can.Bus(interface="embedded", channel=_channel(proc)) as bus:
-        t_start = time.time()
-        n = 0
-        while time.time() - t_start < 1.0:
-            bus.send(can.Message(arbitration_id=0x001, data=bytes(8), is_extended_id=False))
-            n += 1
-        t_end = time.time()
+        t_start, t_end, n = flood(bus, 1.0)
     proc.communicate(timeout=60)
     frames, summary = _rt_frames(out)
-    flood = np.array([f.timestamp for f in frames if f.arbitration_id == 0x001])
+    flooded = np.array([f.timestamp for f in frames if f.arbitration_id == 0x001])
     vs = np.array([f.timestamp for f in frames if f.arbitration_id == NET.frame_id("VEHICLE_STATE")])
     during = vs[(vs > t_start + 0.1) & (vs < t_end - 0.05)]
-    assert len(flood) < n and summary["bus"]["dropped"]  # what the bitrate could not carry was dropped
+    assert len(flooded) < n and summary["bus"]["dropped"]  # what the bitrate could not carry was dropped
     assert len(during) < 0.2 * 100 * (t_end - t_start)   # starved by priority (normally 100 a second)
-    assert not np.any(flood > t_end + 0.1)                 # no backlog outlives the flood
+    assert not np.any(flooded > t_end + 0.1)                # no backlog outlives the flood
     after = vs[vs > t_end]
     assert after.size and after[0] - t_end < 0.1          # VEHICLE_STATE back within 100 ms
     assert np.max(np.diff(after[after < t_end + 2.0])) < 0.03  # and on its cycle again

@@ -8,6 +8,7 @@ import click
 
 from dbc import Network
 from dbc.bus import open_bus, resolve
+from embedded_bus.client import node_stats
 from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.lifeline import watch_parent
 from hilbase.ticker import StopFlag
@@ -48,16 +49,17 @@ def main(interface, channel, bitrate, scenario_name, vehicle, no_noise, dbc_path
         stats = run(bus, node, lambda: flag.stop)
     finally:
         bus.shutdown()
-    if truth_out:
-        truth.save(truth_out, *node.truth())
+        if truth_out:  # whatever happened, the truth up to here is what explains it
+            truth.save(truth_out, *node.truth())
     if stats_out:
-        node_stats = getattr(bus, "stats", None)
         write_json(stats_out, {"loop": stats.summary(time.monotonic() - t0), "t_end_s": node.t_s,
                                "finished": node.finished, "supervision": node.supervision_summary(),
-                               "bus": node_stats.summary() if hasattr(node_stats, "summary") else None,
-                               "usage": usage.summary()})
+                               "bus": node_stats(bus), "usage": usage.summary()})
     click.echo(f"sim: {sc.name} to t={node.t_s:.2f} s, {stats.wakes} wakes, "
                f"{len(stats.late)} late by more than 5 ms", err=True)
+    if stats.error:
+        click.echo(f"error: lost the bus at t = {node.t_s:.2f} s: {stats.error}", err=True)
+        return 1
 
 
 if __name__ == "__main__":

@@ -123,6 +123,6 @@ class ActuatorInterface:
         return self.closed_v, max(0.0, bar0 - self.p.fallback_brake_ramp_bar_per_s * (t_s - t0))
 
     def summary(self) -> dict:
-        return {"checks": {n: {c.value: k for c, k in m.counts.items()} for n, m in self.monitors.items()},
+        return {"checks": {n: m.checks_json() for n, m in self.monitors.items()},
                 "fallbacks": [{"t_s": e.t_s, "fallback": e.fallback, "reason": e.reason} for e in self.events],
                 "clamped_frames": self.clamped_frames}

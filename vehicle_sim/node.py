@@ -205,7 +205,7 @@ class SimNode:
     def supervision_summary(self) -> dict:
         """The actuator interface's and the HMI's view of the ECU's frames, and the driver's take-over."""
         return {"actuators": self.actuators.summary(),
-                "hmi_checks": {c.value: k for c, k in self.hmi.monitor.counts.items()},
+                "hmi_checks": self.hmi.monitor.checks_json(),
                 "takeover": None if self.takeover.noticed_s is None else
                 {"noticed_s": self.takeover.noticed_s, "reason": self.takeover.reason,
                  "braking_from_s": self.takeover.from_s},

@@ -11,6 +11,7 @@ arrays (one row per target) and a JSON ``meta`` string.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +54,11 @@ class TruthRecorder:
 
 
 def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    np.savez(path, **arrays, meta=json.dumps(meta))
+    """Written to a temporary file and renamed: a reader never sees half a file, even if this one is killed."""
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp.npz")
+    np.savez(tmp, **arrays, meta=json.dumps(meta))
+    os.replace(tmp, p)
 
 
 def load(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
