@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import tempfile
+import shutil
 import time
 from pathlib import Path
 
@@ -75,10 +75,14 @@ def ecu_step(network: Network, duration_s: float, controller: str) -> dict:
             "node_tick_p50_us": us(tick_s, 50), "node_tick_p99_us": us(tick_s, 99)}
 
 
+RUNS_DIR = Path(__file__).resolve().parent / "runs"  # every run's folder, kept to look into its faults
+
+
 def realtime(quick: bool) -> dict:
-    with tempfile.TemporaryDirectory() as d:
-        runs = (2, 1) if quick else (20, 10)
-        res = campaign(*runs, Path(d))
+    if RUNS_DIR.exists():
+        shutil.rmtree(RUNS_DIR)
+    runs = (2, 1) if quick else (20, 10)
+    res = campaign(*runs, RUNS_DIR)
     for part in ("idle", "loaded"):  # keep the figures, not every run's record
         res[part]["per_run"] = _per_run_ranges(res[part]["per_run"])
     return res

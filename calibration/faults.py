@@ -39,6 +39,7 @@ from acc_ecu.signals import FaultReason, Mode
 from calibration.inject import Injector
 from calibration.sil import lockstep
 from dbc import Network
+from dbc.e2e import SupervisionParams, timeout_s
 from embedded_bus.model import BusModel
 from hilbase.errors import UserError
 from hilbase.usage import write_json
@@ -64,12 +65,17 @@ class Expect:
     reaction: str = ""
 
 
-def cases(network: Network, at_s: float = DEFAULT_AT_S) -> list[FaultSpec]:
-    """The campaign's cases: every frame kind on every frame id, then the bus-wide ones."""
+def cases(network: Network, at_s: float = DEFAULT_AT_S, ecu: SupervisionParams = SupervisionParams(),
+          actuators: SupervisionParams = SupervisionParams()) -> list[FaultSpec]:
+    """The campaign's cases: every frame kind on every frame id, then the bus-wide ones. A burst is two
+    frames longer than its receiver's timeout lets pass (the ECU's ``ecu``, or the car's ``actuators``)."""
     out = []
     for name in network.names:
+        cycle = network.cycle_time_s(name)
+        receiver = ecu if name in INPUT_SOURCES else actuators
+        burst = math.ceil(timeout_s(cycle, receiver) / cycle - 1e-9) + 2
         for kind in FAULT_FRAME_KINDS:
-            out.append(FaultSpec(kind=kind, frame=name, at_s=at_s, duration_s=WINDOW_S.get(kind, 1.0)))
+            out.append(FaultSpec(kind=kind, frame=name, at_s=at_s, duration_s=WINDOW_S.get(kind, 1.0), frames=burst))
     out += [FaultSpec(kind="babble", at_s=at_s, duration_s=WINDOW_S["babble"]),
             FaultSpec(kind="ecu-silent", at_s=at_s), FaultSpec(kind="sensors-silent", at_s=at_s)]
     return out
@@ -317,7 +323,7 @@ def plan(c: Campaign, network: Network) -> list[tuple]:
         sc = scenarios.load(name)
         if not 0.0 < c.at_s < sc.duration_s:
             raise UserError(f"--at {c.at_s:g} s is outside scenario '{sc.name}' (0..{sc.duration_s:g} s)")
-        for spec in cases(network, c.at_s):
+        for spec in cases(network, c.at_s, c.params.supervision, c.vehicle.actuators.supervision):
             if c.only and spec.label not in c.only and spec.kind not in c.only and (spec.frame or "") not in c.only:
                 continue
             jobs.append((spec, name, c.params, c.vehicle, c.tick_s, c.seed))

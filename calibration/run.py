@@ -177,7 +177,11 @@ def _finish(req: RunRequest, sc, controller: str, network: Network, data: RunDat
         summary = partial_summary(sc.name, controller, series, len(data.frames), data.tick)
     bus = data.bus if data.bus and "load_mean" in data.bus else {
         **trace_load(data.frames, req.bus.bitrate or DEFAULT_BITRATE), **(data.bus or {})}
-    for f in summary["faults"]:
+    sim = (data.supervision or {}).get("sim") or {}
+    summary["actuator_fallbacks"] = [{"t_s": e["t_s"], "reason": e["reason"]}
+                                     for e in (sim.get("actuators") or {}).get("fallbacks", []) if e["fallback"]]
+    summary["driver_took_over"] = sim.get("takeover")
+    for f in summary["faults"] + summary["actuator_fallbacks"]:
         f["injected"] = any(spec.at_s - 1e-9 <= f["t_s"] <= spec.end_s + INJECTED_WITHIN_S for spec in sc.faults)
     summary.update(mode=mode, wall_s=data.wall_s, out_dir=str(out), complete=data.complete,
                    incomplete_reason=data.incomplete_reason, bus=bus, supervision=data.supervision)
@@ -209,6 +213,10 @@ def _verdict(summary: dict, interrupted: str | None) -> RunResult:
         f = uninjected[0]
         problems.append(f"{len(uninjected)} ECU fault(s), the first at t = {f['t_s']:.2f} s: {f['reason']} "
                         f"from {f['source']}")
+    fallbacks = [f for f in summary.get("actuator_fallbacks", []) if not f.get("injected", False)]
+    if fallbacks:
+        problems.append(f"{len(fallbacks)} actuator fallback(s), the first at t = {fallbacks[0]['t_s']:.2f} s "
+                        f"({fallbacks[0]['reason']})")
     if problems:
         return RunResult(summary=summary, exit_status=EXIT_FAILED, message="failed: " + "; ".join(problems))
     return RunResult(summary=summary, exit_status=EXIT_OK, message=None)

@@ -287,6 +287,14 @@ def human(s: dict) -> str:
         until = f"until {x['end_s']:.2f} s" if x["end_s"] is not None else "to the end"
         mark = " (injected)" if x.get("injected") else ""
         lines.append(f"    t = {x['t_s']:.2f} s {until}: {x['reason']} from {x['source']}{mark}; {x['action']}")
+    for x in s.get("actuator_fallbacks", []):
+        mark = " (injected)" if x.get("injected") else ""
+        lines.append(f"  actuator fallback at t = {x['t_s']:.2f} s ({x['reason']}){mark}: throttle to idle, "
+                     f"ACC brake ramped out")
+    took = s.get("driver_took_over")
+    if took:
+        lines.append(f"  the driver was told ACC is unavailable at t = {took['noticed_s']:.2f} s ({took['reason']}) "
+                     f"and drove from t = {took['braking_from_s']:.2f} s")
     bus = s.get("bus")
     if bus:
         lines.append(f"  bus: load {100 * bus['load_mean']:.1f} % mean, {100 * bus['load_max_window']:.1f} % in the "

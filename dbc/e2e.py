@@ -14,10 +14,13 @@ small form:
   the sequence kept; any other jump is a wrong sequence: frames lost beyond what
   time explains, a replay, or a second sender on the id. After a wrong sequence
   the receiver follows the new sequence but uses no data until ``sync_frames``
-  frames in a row were in it (SyncCounterInit).
+  frames in a row were in it (SyncCounterInit). A 4-bit counter cannot tell
+  behind from ahead once a silence explains a dozen frames or more: then any
+  jump is taken as frames lost.
 - **Per input** (:class:`Validity`, like the E2E state machine): VALID; DEGRADED
   after a single late or bad frame, the last good value still used; INVALID when
-  the last good frame is older than the timeout, or when the last
+  the last good frame is older than the timeout (``timeout_cycles`` of the
+  input's cycle, at least ``min_timeout_s``), or when the last
   ``window_frames`` frames hold more than ``max_window_errors`` errors. The
   error latch opens again only once the whole window is clean: a persistent
   second sender keeps the input invalid until it is consistent again.
@@ -99,7 +102,10 @@ class SupervisionParams:
                                "no new good frame for this long: the input is degraded (its last value still used)")
     timeout_cycles: float = param(3.0, 1.5, 20.0, "cycles",
                                   "no new good frame for this long: the input is lost (ECU: FAULT; actuators: "
-                                  "fallback)")
+                                  "fallback) ...")
+    min_timeout_s: float = param(0.1, 0.0, 1.0, "s",
+                                 "... but never sooner than this: a bench PC or a shared VM holds one process up "
+                                 "for tens of milliseconds now and then")
     max_delta_counter: int = param(1, 1, 14, "frames",
                                    "the counter may run ahead by this many more frames than elapsed time explains")
     sync_frames: int = param(2, 0, 14, "frames",
@@ -115,6 +121,11 @@ class SupervisionParams:
         if self.max_window_errors >= self.window_frames:
             raise UserError(f"'max_window_errors' = {self.max_window_errors} must be below 'window_frames' = "
                             f"{self.window_frames}")
+
+
+def timeout_s(cycle_s: float, p: SupervisionParams) -> float:
+    """How long an input of this cycle may go without a good frame before it is lost."""
+    return max(p.timeout_cycles * cycle_s, p.min_timeout_s, p.late_cycles * cycle_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +145,7 @@ class InputMonitor:
         self.name, self.cycle_s, self.p = name, cycle_s, params
         # a hair over, so that an age of exactly k cycles (sums of float ticks) is not past a k-cycle limit
         self.late_s = params.late_cycles * cycle_s + 1e-9
-        self.timeout_s = params.timeout_cycles * cycle_s + 1e-9
+        self.timeout_s = timeout_s(cycle_s, params) + 1e-9
         self.value: dict[str, float] | None = None  # signals of the last usable frame
         self.value_t_s: float | None = None
         self._counter: int | None = None   # the sequence being followed

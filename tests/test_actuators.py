@@ -10,11 +10,13 @@ import pytest
 
 from conftest import follow_scenario
 from vehicle_sim import scenario as scenarios
+from dbc.e2e import timeout_s
 from vehicle_sim.node import SimNode
 from vehicle_sim.scenario import TakeOverParams
 from vehicle_sim.vehicle import VehicleParams
 
 CLOSED = VehicleParams().throttle_v_closed
+TIMEOUT_S = timeout_s(0.01, VehicleParams().actuators.supervision)  # of the 10 ms ACC_THROTTLE/ACC_BRAKE
 
 
 def _drive(network, sim, until_s, throttle_v=4.0, brake_bar=0.0, stop_at_s=None, extra=None, tick=0.01):
@@ -39,13 +41,13 @@ def _truth(sim):
     return arrays
 
 
-def test_the_ecu_falling_silent_closes_the_throttle_after_three_cycles(network):
+def test_the_ecu_falling_silent_closes_the_throttle_after_the_timeout(network):
     sim = SimNode(network, scenarios.load("cruise-60kph"), VehicleParams(), record_dt_s=0.001)
     _drive(network, sim, 1.0, throttle_v=4.0, stop_at_s=0.5)
     tr = _truth(sim)
     t, thr = tr["t_s"], tr["throttle_cmd_v"]
-    assert np.all(thr[(t > 0.05) & (t <= 0.49 + 0.030)] == pytest.approx(4.0))  # last frame at 0.49 s
-    assert np.all(thr[t > 0.49 + 0.031] == CLOSED)
+    assert np.all(thr[(t > 0.05) & (t <= 0.49 + TIMEOUT_S)] == pytest.approx(4.0))  # last frame at 0.49 s
+    assert np.all(thr[t > 0.49 + TIMEOUT_S + 0.001] == CLOSED)
     assert [e.fallback for e in sim.actuators.events] == [True]
 
 
@@ -54,7 +56,7 @@ def test_a_lost_brake_request_is_ramped_out_not_dropped(network):
     _drive(network, sim, 3.5, throttle_v=CLOSED, brake_bar=40.0, stop_at_s=1.0)
     tr = _truth(sim)
     t, brk = tr["t_s"], tr["brake_cmd_bar"]
-    start = 0.99 + 0.030
+    start = 0.99 + TIMEOUT_S
     ramp = VehicleParams().actuators.fallback_brake_ramp_bar_per_s
     after = (t > start + 0.002) & (t < start + 1.5)
     assert np.allclose(brk[after], np.maximum(0.0, 40.0 - ramp * (t[after] - start)), atol=ramp * 0.002)
@@ -94,8 +96,8 @@ def test_the_driver_takes_over_after_the_reaction_time_and_brakes_for_the_lead(n
     sim = SimNode(network, sc, VehicleParams(), record_dt_s=0.001)
     _drive(network, sim, 12.0, throttle_v=CLOSED, stop_at_s=2.0)
     took = sim.takeover
-    assert took.reason == "actuator fallback"
-    assert took.noticed_s == pytest.approx(2.0 + 0.03, abs=0.011)
+    assert took.reason in ("actuator fallback", "ACC_STATUS timeout")  # the ECU fell silent: both went
+    assert took.noticed_s == pytest.approx(2.0 - 0.01 + TIMEOUT_S, abs=0.011)
     tr, meta = sim.truth()
     braking = tr["t_s"][tr["brake_cmd_bar"] > 0]
     assert braking[0] >= took.from_s - 1e-9

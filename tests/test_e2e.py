@@ -42,7 +42,7 @@ def test_a_lost_frame_is_explained_by_the_time_it_left_open():
 
 
 def test_silence_degrades_after_late_cycles_and_is_a_timeout_after_timeout_cycles():
-    m = monitor(late_cycles=1.5, timeout_cycles=3.0)
+    m = monitor(late_cycles=1.5, timeout_cycles=3.0, min_timeout_s=0.0)
     f = frames(20)
     feed(m, f[:5])                                   # last good frame at 40 ms
     assert m.evaluate(0.05)[0] is Validity.VALID     # 10 ms old
@@ -55,6 +55,17 @@ def test_silence_degrades_after_late_cycles_and_is_a_timeout_after_timeout_cycle
     assert [(t.validity, t.reason) for t in m.transitions] == [
         (Validity.VALID, Reason.NONE), (Validity.DEGRADED, Reason.LATE), (Validity.INVALID, Reason.TIMEOUT),
         (Validity.VALID, Reason.NONE)]
+
+
+def test_a_fast_input_is_never_lost_sooner_than_the_minimum_timeout():
+    """Three cycles of a 10 ms frame would be 30 ms: less than a bench PC may hold a process up."""
+    m = monitor()  # defaults: 3 cycles, at least 100 ms
+    feed(m, frames(3))
+    assert m.evaluate(0.02 + 0.0999)[0] is Validity.DEGRADED
+    assert m.evaluate(0.02 + 0.1001) == (Validity.INVALID, Reason.TIMEOUT)
+    slow = InputMonitor("RADAR_OBJ_1", 0.05, SupervisionParams())
+    slow.on_frame(NET.decode(NET.transmitter().encode("RADAR_OBJ_1", {"Range": 30.0})), 0.0)
+    assert slow.evaluate(0.1499)[0] is Validity.DEGRADED and slow.evaluate(0.1501)[0] is Validity.INVALID
 
 
 def test_a_jump_time_does_not_explain_is_a_wrong_sequence_and_data_waits_for_resync():

@@ -20,6 +20,7 @@ from acc_ecu.params import EcuParams
 from calibration.faults import cases, expectation, run_case
 from conftest import acc_hil
 from dbc import Network
+from dbc.e2e import timeout_s
 from vehicle_sim.vehicle import VehicleParams
 
 AT_S = 6.5
@@ -69,8 +70,8 @@ def test_case_is_detected_where_expected_and_ends_safely(network, bed, label):
     if not expect.fault_allowed:
         assert r["ecu_fault"] is None and r["actuator_fallback_s"] is None, r
     cycle = NET.cycle_time_s(spec.frame) if spec.frame else 0.01
-    if spec.kind in ("lost", "drop-burst"):  # the timeout (3 cycles) plus the receiver's tick
-        assert r["time_to_detect_s"] <= 3 * cycle + 0.021, r
+    if spec.kind in ("lost", "drop-burst"):  # the timeout (3 cycles, at least 100 ms) plus the receiver's tick
+        assert r["time_to_detect_s"] <= timeout_s(cycle, EcuParams().supervision) + 0.021, r
     if spec.kind in ("bad-crc", "frozen", "out-of-range", "second-sender"):  # within a few cycles
         assert r["time_to_detect_s"] <= 4 * cycle + 0.021, r
     if spec.kind == "babble":
