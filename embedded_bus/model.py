@@ -124,7 +124,8 @@ class BusModel(Generic[F, S]):
         still contend by id.
         """
         t_s = max(t_s, self._last_offer_s)
-        self._run(t_s, strict=True)
+        if self._contenders or self._arrivals:  # an empty bus has nothing to start first
+            self._run(t_s, strict=True)
         if self.queued.get(source, 0) >= self.queue_depth:
             self.dropped[source] = self.dropped.get(source, 0) + 1
             return False
