@@ -28,7 +28,7 @@ from acc_ecu.signals import (CameraObject, DriverInputs, EcuInputs, EcuOutputs, 
                              RadarObject)
 from acc_ecu.stack import AccStack
 from dbc import Network
-from dbc.e2e import InputMonitor, Reason, Transition, Validity
+from dbc.e2e import InputMonitor, Reason, Validity
 
 RADAR_FRAMES = ("RADAR_OBJ_1", "RADAR_OBJ_2", "RADAR_OBJ_3", "RADAR_OBJ_4")
 CAMERA_FRAMES = ("CAMERA_OBJ_1", "CAMERA_OBJ_2")
@@ -179,10 +179,6 @@ class EcuNode:
                 due += cycle
                 self.next_due_s[name] = due if due > now_s else now_s + cycle  # after an overrun, no burst
         return frames
-
-    def transitions(self) -> list[Transition]:
-        """Every input's validity changes, in time order."""
-        return sorted((t for m in self.monitors.values() for t in m.transitions), key=lambda t: t.t_s)
 
     def supervision_summary(self) -> dict:
         """What the supervision saw, for the run's record: E2E checks per input, id conflicts, verdict changes."""

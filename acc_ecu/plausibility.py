@@ -20,7 +20,7 @@ for ``hold_s`` after its condition clears, so it does not flicker.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from acc_ecu.signals import FaultSource
 from hilbase.params import param
@@ -92,6 +92,8 @@ class PlausibilityState:
 
 
 def _tracks(samples: tuple[ObjectSample, ...], tracks: tuple[Track, ...], p: PlausibilityParams) -> tuple[Track, ...]:
+    if not samples:  # most ticks: no new object frame
+        return tracks
     out = list(tracks) + [Track()] * (1 + max((s.slot for s in samples), default=-1) - len(tracks))
     for s in samples:
         t = out[s.slot]
@@ -131,10 +133,10 @@ def step_plausibility(o: Observed, s: PlausibilityState, p: PlausibilityParams,
         now = FaultSource.CAMERA
     else:
         now = FaultSource.NONE
-    state = PlausibilityState(speed_s, lag_s, unasked_s, radar, camera)
     if now is not FaultSource.NONE:
-        return now, replace(state, verdict=now, hold_s=p.hold_s)
-    hold = s.hold_s - dt_s
-    if hold > 0.0:
-        return s.verdict, replace(state, verdict=s.verdict, hold_s=hold)
-    return FaultSource.NONE, state
+        verdict, hold = now, p.hold_s
+    elif s.hold_s - dt_s > 0.0:
+        verdict, hold = s.verdict, s.hold_s - dt_s
+    else:
+        verdict, hold = FaultSource.NONE, 0.0
+    return verdict, PlausibilityState(speed_s, lag_s, unasked_s, radar, camera, verdict, hold)

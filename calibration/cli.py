@@ -55,8 +55,9 @@ def run(scenario, tick_s, interface, channel, bitrate, out_dir, as_json, sil, co
         no_noise, trace_format, dbc_path):
     """Run a closed-loop scenario: real time over a CAN bus by default, or --sil.
 
-    Exit status: 0 clean; 1 a collision, an ECU fault the scenario did not inject, or a run that could not
-    complete (partial results kept); 2 bad input; 130/143 stopped by Ctrl-C/SIGTERM (partial results kept).
+    Exit status: 0 clean; 1 a collision, an ECU fault or actuator fallback the scenario did not inject, or a
+    run that could not complete (partial results kept); 2 bad input; 130/143 stopped by Ctrl-C/SIGTERM
+    (partial results kept).
     """
     if sil and (interface or channel or bitrate):
         raise UserError("--sil runs in one process without a bus; drop -i/-c/-b, or drop --sil")
@@ -125,11 +126,12 @@ def faults_command(scenario_names, at_s, only, seed, workers, tick_s, params_pat
     names = tuple(scenario_names) or tuple(scenarios.table3_names())
     c = faults.Campaign(scenarios=names, params=load_params(params_path, None), vehicle=load_vehicle(vehicle),
                         tick_s=tick_s, at_s=at_s, seed=seed, workers=workers, dbc_path=dbc_path, only=tuple(only))
-    total = len(faults.plan(c, Network.load(dbc_path)))  # checks every input before anything runs
+    jobs = faults.plan(c, Network.load(dbc_path))  # checks every input before anything runs
+    total = len(jobs)
     out = out_dir or default_out_dir("faults")
     t0 = time.monotonic()
     with tqdm(total=total, unit="case", desc="fault campaign", file=sys.stderr, disable=None) as bar:
-        records, complete = faults.run_campaign(c, progress=lambda n, _total: bar.update(n - bar.n))
+        records, complete = faults.run_campaign(c, jobs, progress=lambda n, _total: bar.update(n - bar.n))
     meta = faults.campaign_meta(c, records, complete, time.monotonic() - t0)
     files = faults.write(out, records, meta)
     click.echo(faults.table_json(records, meta) if as_json else faults.markdown(records))

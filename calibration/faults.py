@@ -220,7 +220,7 @@ def run_case(spec: FaultSpec, scenario: str, params: EcuParams, vehicle: Vehicle
         "id_conflicts_at_ecu": ecu.id_conflicts,
     }
     if spec.kind == "babble":
-        record["bus_recovery_s"] = _recovery(frames, network, spec.end_s, tick_s)
+        record["bus_recovery_s"] = _recovery(frames, network, spec.end_s)
     record["verdict"] = _verdict(record, expect)
     return record
 
@@ -258,7 +258,7 @@ def _safe_state(frames, network: Network, fault_t: float | None) -> float | None
     return None
 
 
-def _recovery(frames, network: Network, end_s: float, tick_s: float) -> float | None:
+def _recovery(frames, network: Network, end_s: float) -> float | None:
     """After a flood: how long until VEHICLE_STATE leaves on time again (within 1 ms of its 10 ms slot)."""
     vs = network.frame_id("VEHICLE_STATE")
     cycle = network.cycle_time_s("VEHICLE_STATE")
@@ -333,10 +333,9 @@ def plan(c: Campaign, network: Network) -> list[tuple]:
     return jobs
 
 
-def run_campaign(c: Campaign, progress=None) -> tuple[list[dict], bool]:
-    """Run every case; return the records in plan order and whether all ran (False after Ctrl-C)."""
-    network = Network.load(c.dbc_path)
-    jobs = plan(c, network)
+def run_campaign(c: Campaign, jobs: list[tuple], progress=None) -> tuple[list[dict], bool]:
+    """Run every job of :func:`plan`; return the records in plan order and whether all ran (False after
+    Ctrl-C)."""
     workers = c.workers or os.cpu_count() or 1
     results: dict[int, dict] = {}
     done = True

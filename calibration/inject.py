@@ -71,9 +71,6 @@ class Injector:
         self._state = {s: _State() for s in specs}
         self._spoofer = network.transmitter()
         self._next_babble = {s: s.at_s for s in specs if s.kind == "babble"}
-        self.dropped = 0
-        self.altered = 0
-        self.added = 0
 
     def originals(self, spec: FaultSpec) -> list[tuple[float, can.Message]]:
         """For frozen data: the frames the sender really sent meanwhile (the first is the frozen one)."""
@@ -118,7 +115,6 @@ class Injector:
         kind, net = spec.kind, self.network
         if kind in ("lost", "ecu-silent", "sensors-silent") or (kind == "drop-one" and state.seen == 1) \
                 or (kind == "drop-burst" and state.seen <= spec.frames):
-            self.dropped += 1
             return None
         if kind in ("drop-one", "drop-burst"):
             return item
@@ -128,7 +124,6 @@ class Injector:
             state.last_release_s = release
             state.held.append((release, m, source))
             return None
-        self.altered += kind != "second-sender"
         if kind == "bad-crc":
             return t, _with(m, bytes([m.data[0] ^ 0xFF]) + bytes(m.data[1:])), source
         if kind == "frozen":
@@ -147,7 +142,6 @@ class Injector:
         spoof = self._spoofer.encode(name, SPOOF[name])
         spoof.timestamp = t + 0.5 * net.cycle_time_s(name)
         state.held.append((spoof.timestamp, spoof, "other"))
-        self.added += 1
         return item
 
     def _queue_behind(self, spec: FaultSpec, item: tuple[float, can.Message, str]) -> None:
@@ -165,7 +159,6 @@ class Injector:
                                            is_extended_id=False), "other"))
             t += BABBLE_PERIOD_S
         self._next_babble[spec] = t
-        self.added += len(out)
         return out
 
 

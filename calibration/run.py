@@ -5,10 +5,10 @@ file is written, so bad input leaves nothing behind. Once a run has started,
 its folder is never removed: on Ctrl-C, SIGTERM, a dead child or a lost bus the
 trace and a ``summary.json`` marked incomplete (with the reason) are kept.
 
-Exit status: 0 the run completed cleanly; 1 it completed but a collision or an
-ECU fault occurred that the scenario did not inject, or it could not complete
-(a child died, the bus went away); 2 bad input; 130 / 143 stopped by Ctrl-C /
-SIGTERM.
+Exit status: 0 the run completed cleanly; 1 it completed but a collision, an
+ECU fault or an actuator fallback occurred that the scenario did not inject, or
+it could not complete (a child died, the bus went away); 2 bad input; 130 / 143
+stopped by Ctrl-C / SIGTERM.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from vehicle_sim import truth as truth_file
 from vehicle_sim.vehicle import load_vehicle
 
 TRACE_FORMATS = ("blf", "asc", "log")
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED = 0, 1  # bad input (2) is hilbase.cli's, for every command
 EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
 INJECTED_WITHIN_S = 1.0  # a fault beginning this soon after an injection ends is the injection's
 

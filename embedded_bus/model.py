@@ -145,9 +145,6 @@ class BusModel(Generic[F, S]):
             return max(self.busy_until_s, self._arrivals[0][0])
         return None
 
-    def pending(self) -> int:
-        return len(self._contenders) + len(self._arrivals) + len(self._started)
-
     def advance(self, until_s: float) -> list[Delivery[F, S]]:
         """Every frame whose transmission starts at or before ``until_s``, in bus order."""
         self._run(until_s)

@@ -73,7 +73,6 @@ class SimNode:
         self.recorder = TruthRecorder(dt_s, self.record_every)
         # A target overlaps the ego car from its rear bumper at the ego's front to both lengths behind.
         self._behind_m = np.array([-(t.length_m + vehicle.length_m) for t in scenario.targets])
-        self._target_y = self.traj.y_m
         self.n = 0
         self._sup_ref = (0.0, 0.0)  # (simulated, supervision) time at the end of the last advance
         self._driver_brake = False  # the taken-over driver's foot is on the brake (for DRIVER_INPUTS)
@@ -122,7 +121,7 @@ class SimNode:
         if not len(self._behind_m):
             return math.inf, 0.0
         gaps = self.traj.x_m[:, n] - self.state.x_m
-        ahead = (gaps > self._behind_m) & (np.abs(self._target_y[:, n]) < CAR_WIDTH_M)
+        ahead = (gaps > self._behind_m) & (np.abs(self.traj.y_m[:, n]) < CAR_WIDTH_M)
         if not ahead.any():
             return math.inf, 0.0
         k = int(np.argmin(np.where(ahead, gaps, np.inf)))
