@@ -316,8 +316,9 @@ def builtin_names() -> list[str]:
 
 
 def table3_names() -> list[str]:
-    """The built-ins that are the report's Table 3 rows: all but the sinusoidal lead of Fig. 20."""
-    return [n for n in builtin_names() if not n.startswith("lead-sinusoidal")]
+    """The built-ins that are the report's Table 3 rows: all but the sinusoidal lead of Fig. 20 and the
+    calibration sessions' approach scenarios."""
+    return [n for n in builtin_names() if not n.startswith(("lead-sinusoidal", "approach-"))]
 
 
 def load(name_or_path: str | os.PathLike) -> Scenario:
