@@ -106,7 +106,7 @@ class AlqgParams:
     Every weight box is [lo, hi] times the lqr weight (the nominal design), at one of four
     levels chosen per region by the report's rules (table in acc_ecu/upper/alqg.py). The
     gain depends only on the ratios Q/R, so the other levels' boxes are kept clear of the
-    nominal one (lower_hi < nominal_lo, higher_lo > nominal_hi): a rule's ratio then stays
+    nominal one (lower_hi <= nominal_lo, higher_lo >= nominal_hi): a rule's ratio then stays
     on its side of nominal whatever R the descent picks, which could otherwise undo it.
     """
 
@@ -141,14 +141,20 @@ class AlqgParams:
     nominal_hi: float = param(1.4, 1e-3, 100.0, "-", "'nominal' level box, upper factor")
     higher_lo: float = param(2.5, 1e-3, 100.0, "-", "'higher' level box, lower factor (#8's Q3, the dead zone's R)")
     higher_hi: float = param(10.0, 1e-3, 100.0, "-", "'higher' level box, upper factor")
+    estimator: bool = param(True, doc="estimate the state with the lqg Kalman filter (the report's ALQG); false: "
+                                      "the measured state, as lqr has it")
 
     def check(self) -> None:
-        """Each level's box must be proper, and 'lower'/'higher' clear of 'nominal', as said above."""
+        """Each level's box must be a box, and 'lower'/'higher' no nearer than touching 'nominal', as said above.
+
+        A box may shrink to a point (lo = hi). With every level at the point 1 and no estimator,
+        ALQG is LQR exactly: the calibration's alqg session starts from there.
+        """
         from hilbase.errors import UserError
         for a, b in (("lowest_lo", "lowest_hi"), ("lower_lo", "lower_hi"), ("nominal_lo", "nominal_hi"),
                      ("higher_lo", "higher_hi"), ("lower_hi", "nominal_lo"), ("nominal_hi", "higher_lo")):
-            if not getattr(self, a) < getattr(self, b):
-                raise UserError(f"'alqg.{a}' = {getattr(self, a)} must be below 'alqg.{b}' = {getattr(self, b)}")
+            if not getattr(self, a) <= getattr(self, b):
+                raise UserError(f"'alqg.{a}' = {getattr(self, a)} must not be above 'alqg.{b}' = {getattr(self, b)}")
 
 
 @dataclass(frozen=True)
@@ -462,6 +468,8 @@ class EcuParams:
     """The whole ECU calibration."""
 
     controller: str = "lqr"
+    source: str = param("", doc="what made this parameter set, e.g. the calibration session that wrote it; "
+                                "informational, the ECU ignores it")
     spacing: SpacingParams = field(default_factory=SpacingParams)
     plant: PlantParams = field(default_factory=PlantParams)
     lqr: LqrParams = field(default_factory=LqrParams)

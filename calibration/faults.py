@@ -22,11 +22,9 @@ the sender's original frames, which the injector keeps).
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +34,7 @@ import numpy as np
 from acc_ecu.node import INPUT_SOURCES, EcuNode
 from acc_ecu.params import EcuParams
 from acc_ecu.signals import FaultReason, Mode
+from calibration.executor import cpu_workers, executor, run_all
 from calibration.inject import Injector
 from calibration.sil import lockstep
 from dbc import Network
@@ -293,8 +292,6 @@ _NETWORK: Network | None = None
 
 def _worker_init(dbc_path: str | None) -> None:
     global _NETWORK
-    import signal
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     _NETWORK = Network.load(dbc_path)
 
 
@@ -336,22 +333,9 @@ def plan(c: Campaign, network: Network) -> list[tuple]:
 def run_campaign(c: Campaign, jobs: list[tuple], progress=None) -> tuple[list[dict], bool]:
     """Run every job of :func:`plan`; return the records in plan order and whether all ran (False after
     Ctrl-C)."""
-    workers = c.workers or os.cpu_count() or 1
-    results: dict[int, dict] = {}
-    done = True
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                                initargs=(c.dbc_path,)) as pool:
-        futures = {pool.submit(_worker, job): k for k, job in enumerate(jobs)}
-        try:
-            for fut in concurrent.futures.as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if progress is not None:
-                    progress(len(results), len(jobs))
-        except KeyboardInterrupt:
-            done = False
-            for fut in futures:
-                fut.cancel()
-    return [results[k] for k in sorted(results)], done and len(results) == len(jobs)
+    with executor(c.workers, _worker_init, (c.dbc_path,)) as pool:
+        results, done = run_all(pool, _worker, jobs, None if progress is None else lambda n: progress(n, len(jobs)))
+    return [results[k] for k in sorted(results)], done
 
 
 def failures(records: list[dict]) -> list[dict]:
@@ -414,7 +398,7 @@ def write(out: Path, records: list[dict], meta: dict) -> list[Path]:
 def campaign_meta(c: Campaign, records: list[dict], complete: bool, wall_s: float) -> dict:
     return {"scenarios": list(c.scenarios), "at_s": c.at_s, "seed": c.seed, "cases": len(records),
             "passed": sum(r["verdict"] == "pass" for r in records), "complete": complete, "wall_s": wall_s,
-            "workers": c.workers or os.cpu_count() or 1, "generated": time.strftime("%Y-%m-%d %H:%M:%S")}
+            "workers": cpu_workers(c.workers), "generated": time.strftime("%Y-%m-%d %H:%M:%S")}
 
 
 def table_json(records: list[dict], meta: dict) -> str:

@@ -17,9 +17,13 @@ class Usage:
         return {"cpu_s": cpu, "wall_s": wall, "cpu_fraction": cpu / wall if wall > 0 else 0.0}
 
 
-def write_json(path: str | os.PathLike, data: dict) -> None:
-    """Write JSON to a temporary file beside ``path``, then rename: a reader never sees half a file."""
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Write to a temporary file beside ``path``, then rename: a reader never sees half a file."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
+    tmp.write_text(text)
     os.replace(tmp, p)
+
+
+def write_json(path: str | os.PathLike, data: dict) -> None:
+    write_text(path, json.dumps(data, indent=2))

@@ -69,6 +69,7 @@ import numpy as np
 from acc_ecu.params import AlqgParams, EcuParams, LqrParams, PlantParams
 from acc_ecu.upper import FollowState
 from acc_ecu.upper.lqg import LqgState, StateEstimator
+from acc_ecu.upper.lqr import feedback
 from acc_ecu.upper.model import discrete
 from hilbase.errors import UserError
 
@@ -140,15 +141,16 @@ def packed(m: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class WeightTable:
-    """One box gridded: n log-spaced values per weight, and at every grid point its gain and J's form."""
+    """One box gridded: up to n log-spaced values per weight (one where the box is a point), and at every
+    grid point its gain and J's form."""
 
-    axes: np.ndarray      # (4, n): the values of Q1, Q2, Q3, R
-    gains: np.ndarray     # (n, n, n, n, 3)
-    cost: np.ndarray      # (n, n, n, n, 6): J(x) = cost[i] . monomials(x)
-    feasible: np.ndarray  # (n, n, n, n): the sum constraint holds
+    axes: tuple[np.ndarray, ...]  # 4 arrays: the values of Q1, Q2, Q3, R
+    gains: np.ndarray     # (n1, n2, n3, n4, 3)
+    cost: np.ndarray      # (n1, n2, n3, n4, 6): J(x) = cost[i] . monomials(x)
+    feasible: np.ndarray  # (n1, n2, n3, n4): the sum constraint holds
 
     def weights(self, idx: tuple[int, ...]) -> tuple[float, ...]:
-        return tuple(float(self.axes[a, i]) for a, i in enumerate(idx))
+        return tuple(float(a[i]) for a, i in zip(self.axes, idx))
 
     def cost_at(self, idx: tuple[int, ...], x: np.ndarray) -> float:
         return float(self.cost[idx] @ monomials(x))
@@ -156,15 +158,14 @@ class WeightTable:
     def start(self, weights: tuple[float, ...]) -> tuple[int, ...]:
         """The warm start: the nearest grid point (in log) to ``weights``, or, if that breaks the
         sum constraint, the box's upper corner (feasible, checked at build)."""
-        nearest = np.argmin(np.abs(np.log(self.axes) - np.log(weights)[:, None]), axis=1)
-        idx = tuple(int(i) for i in nearest)
-        return idx if self.feasible[idx] else (self.axes.shape[1] - 1,) * 4
+        idx = tuple(int(np.argmin(np.abs(np.log(a) - np.log(w)))) for a, w in zip(self.axes, weights))
+        return idx if self.feasible[idx] else tuple(a.size - 1 for a in self.axes)
 
 
 def weight_table(box: np.ndarray, g: np.ndarray, h: np.ndarray, q_nom: np.ndarray, r_nom: float,
                  horizon_steps: int, sum_min: float, n: int) -> WeightTable:
     """Grid the box (4 rows [lo, hi]) and design every point: gain, closed loop, N-step cost form."""
-    axes = np.array([np.geomspace(lo, hi, n) for lo, hi in box])
+    axes = tuple(np.array([lo]) if lo == hi else np.geomspace(lo, hi, n) for lo, hi in box)
     w = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
     k = np.array([np.asarray(control.dlqr(g, h, np.diag(v[:3]), v[3:, None])[0]).ravel() for v in w])
     a_cl = g[None] - h[None] @ k[:, None, :]
@@ -175,11 +176,11 @@ def weight_table(box: np.ndarray, g: np.ndarray, h: np.ndarray, q_nom: np.ndarra
     a_t = a_cl.transpose(0, 2, 1)
     for _ in range(horizon_steps):
         m = stage + a_t @ m @ a_cl
-    shape = (n,) * 4
-    arrays = axes, k.reshape(*shape, 3), packed(m).reshape(*shape, 6), (w.sum(axis=1) >= sum_min).reshape(shape)
+    shape = tuple(a.size for a in axes)
+    arrays = (*axes, k.reshape(*shape, 3), packed(m).reshape(*shape, 6), (w.sum(axis=1) >= sum_min).reshape(shape))
     for a in arrays:
         a.setflags(write=False)  # shared by every controller built from the cache
-    return WeightTable(*arrays)
+    return WeightTable(arrays[:4], *arrays[4:])
 
 
 def descend(table: WeightTable, x: np.ndarray, start: tuple[int, ...], max_sweeps: int) -> tuple[int, ...]:
@@ -228,9 +229,9 @@ def design(p: AlqgParams, w: LqrParams, plant: PlantParams, tick_s: float,
 
 @dataclass(frozen=True, slots=True)
 class AlqgState:
-    kf: LqgState | None                       # the Kalman filter's estimate and covariance
+    kf: LqgState | None                       # the Kalman filter's estimate and covariance (None: no filter)
     weights: tuple[float, float, float, float]  # (Q1, Q2, Q3, R) chosen last tick: the next warm start
-    gain: np.ndarray | None                   # the low-passed gain in use (None before the first tick)
+    gain: tuple[float, float, float] | None   # the low-passed gain in use (None before the first tick)
 
 
 class AlqgController:
@@ -241,16 +242,23 @@ class AlqgController:
         self.nominal = (w.q_d_err, w.q_v_rel, w.q_a_f, w.r)
         self.tables = design(self.p, w, params.plant, tick_s, time_gap_s)
         self.alpha = 1.0 - math.exp(-tick_s / self.p.switch_time_constant_s)
-        self.kf = StateEstimator(params, tick_s, time_gap_s)
+        self.kf = StateEstimator(params, tick_s, time_gap_s) if self.p.estimator else None
 
     def initial_state(self) -> AlqgState:
         return AlqgState(None, self.nominal, None)
 
     def step(self, x: FollowState, state: AlqgState) -> tuple[float, AlqgState]:
-        kf = self.kf.step(x, state.kf)
-        xe = kf.x
+        if self.kf is None:
+            kf, xe = None, (x.d_err_m, x.v_rel_mps, x.a_f_mps2)
+        else:
+            kf = self.kf.step(x, state.kf)
+            xe = tuple(float(v) for v in kf.x)
         table = self.tables[classify(xe[0], xe[1], self.p)]
-        idx = descend(table, xe, table.start(state.weights), self.p.max_sweeps)
+        idx = descend(table, np.asarray(xe), table.start(state.weights), self.p.max_sweeps)
         target = table.gains[idx]
-        gain = target if state.gain is None else state.gain + self.alpha * (target - state.gain)
-        return -float(gain @ xe), AlqgState(kf, table.weights(idx), gain)
+        if state.gain is None:
+            gain = tuple(float(v) for v in target)
+        else:  # a gain that does not change stays bit for bit what it was
+            a = self.alpha
+            gain = tuple(g + a * (float(t) - g) for g, t in zip(state.gain, target))
+        return feedback(gain, *xe), AlqgState(kf, table.weights(idx), gain)

@@ -20,6 +20,12 @@ def lqr_gain(params: EcuParams, tick_s: float, time_gap_s: float) -> np.ndarray:
     return np.asarray(k).ravel()
 
 
+def feedback(k: tuple[float, float, float], d_err_m: float, v_rel_mps: float, a_f_mps2: float) -> float:
+    """u = -K x, in this order of operations: ALQG reduced to LQR computes exactly LQR's output with it."""
+    k1, k2, k3 = k
+    return -(k1 * d_err_m + k2 * v_rel_mps + k3 * a_f_mps2)
+
+
 class LqrController:
     name = "lqr"
 
@@ -30,5 +36,4 @@ class LqrController:
         return None
 
     def step(self, x: FollowState, state: None) -> tuple[float, None]:
-        k1, k2, k3 = self.k
-        return -(k1 * x.d_err_m + k2 * x.v_rel_mps + k3 * x.a_f_mps2), state
+        return feedback(self.k, x.d_err_m, x.v_rel_mps, x.a_f_mps2), state
