@@ -15,6 +15,7 @@ from acc_ecu.upper import REGISTRY
 from calibration import faults
 from calibration import identify as throttle_id
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
+from calibration.session.cli import calibrate
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
 from dbc import Network
@@ -203,6 +204,9 @@ def identify_command(speed_kph, relay_pct, vehicle, tick_s, duration_s, params_p
     if write_path is not None:
         throttle_id.write_table(write_path, ident, force)
         click.echo(f"wrote {write_path}")
+
+
+main.add_command(calibrate)
 
 
 def entry() -> None:

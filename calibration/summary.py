@@ -93,6 +93,15 @@ def mode_switches(status: Series) -> int:
     return int(np.count_nonzero(m[1:] != m[:-1]))
 
 
+def ccs_acc_switches(status: Series) -> int:
+    """Hand-overs between speed control (CRUISE) and distance control (FOLLOW) after start-up."""
+    if status.t_s.size == 0:
+        return 0
+    m = _after_start_up(status)
+    m = m[np.isin(m, (Mode.CRUISE, Mode.FOLLOW))]
+    return int(np.count_nonzero(m[1:] != m[:-1]))
+
+
 def fault_count(status: Series) -> int:
     """FAULTs begun after start-up: an input lost, stale or failing its E2E check."""
     return 0 if status.t_s.size == 0 else rising_edges(_after_start_up(status) == Mode.FAULT)

@@ -1,0 +1,380 @@
+"""Running a session: the base evaluated as "before", the optimiser's batches through the pool within the
+budget, Ctrl-C, resume, the before/after runs on tuning and validation scenarios, the session folder.
+
+Determinism: a candidate's evaluation depends only on its parameter set (SIL and its sensor
+noise are seeded by the scenario), the optimisers are seeded, and results are reduced in
+submission order, so the session is the same for any ``--workers``. Resume: session.json holds
+every evaluation; a resumed session runs the optimiser again from the start and takes each
+candidate it has already evaluated from there instead of from SIL, so it proposes the same
+candidates, reaches the same state, and continues where the interrupted one stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from acc_ecu.params import EcuParams, load_params
+from calibration import identify as throttle_id
+from calibration import paramset
+from calibration.executor import executor, run_all
+from calibration.session import experiments
+from calibration.session.experiments import Job
+from calibration.session.space import Knob
+from calibration.session.targets import LQR_KEYS, Settings, Target, target
+from hilbase import params as hparams
+from hilbase.errors import UserError
+from hilbase.usage import write_json, write_text
+from vehicle_sim import scenario as scenarios
+from vehicle_sim.vehicle import load_vehicle
+
+FORMAT = 1
+SESSION_FILE = "session.json"
+
+
+@dataclass
+class Session:
+    """A session's inputs, and what it has evaluated so far."""
+
+    settings: Settings
+    target: Target
+    user_base: EcuParams  # --params as given: "before", and what calibrated.toml is the difference from
+    base: EcuParams       # the search's start (after identification, with the target's controller)
+    knobs: list[Knob]
+    out: Path
+    identification: dict | None = None
+    records: list[dict] = field(default_factory=list)
+    cache: dict[str, dict] = field(default_factory=dict)  # from a resumed session.json: values -> record
+    started: float = field(default_factory=time.time)
+
+    @property
+    def before(self) -> EcuParams:
+        c = self.target.controller
+        return self.user_base if c is None else dataclasses.replace(self.user_base, controller=c)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Outcome:
+    complete: bool
+    best: dict
+    files: list[Path]
+    summary: dict
+
+
+def git_revision() -> str | None:
+    """The checkout's commit (with '+' if it has changes), or None outside a git work tree."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if rev.returncode != 0:
+        return None
+    return rev.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
+def check_out_dir(out: Path) -> None:
+    """Refuse a folder that cannot be written, or that holds another session (that is --resume's)."""
+    if (out / SESSION_FILE).exists():
+        raise UserError(f"{out} already holds a session; continue it with --resume {out}, or choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UserError(f"cannot write the session folder {out}: {e.strerror or e}") from None
+
+
+def new_session(settings: Settings, params_path: str | None, out: Path) -> Session:
+    """Check every input before anything runs, identify K_u/T_u if asked, and open the folder."""
+    tg = target(settings.target)
+    user_base = load_params(params_path)
+    _check_inputs(settings, tg)
+    base = tg.prepare(user_base)
+    tg.knobs(settings, base)  # its bounds checked before anything runs
+    check_out_dir(out)
+    ident = None
+    if tg.uses_steps and settings.identify:
+        vehicle = load_vehicle(settings.vehicle or None)
+        ident_r = throttle_id.identify(vehicle, base, tick_s=settings.tick_s)
+        values = throttle_id.throttle_values(ident_r)
+        base = paramset.apply(base, {f"throttle.{k}": v for k, v in values.items()})
+        ident = {"speed_kph": ident_r.speed_kph, **values, "cycles": ident_r.cycles,
+                 "amplitude_mps2": ident_r.amplitude_mps2}
+    return Session(settings, tg, user_base, base, tg.knobs(settings, base), out, ident)
+
+
+def _check_inputs(s: Settings, tg: Target) -> None:
+    if tg.uses_steps:
+        if not s.speeds_kph:
+            raise UserError("no step experiments: give at least one --speed-kph")
+    elif not s.scenarios:
+        raise UserError("empty scenario set: give at least one --scenario")
+    for name in s.scenarios + s.validation:
+        scenarios.load(name)
+    load_vehicle(s.vehicle or None)
+    if tg.name == "alqg" and s.lqr_budget > s.budget:
+        raise UserError(f"--lqr-budget {s.lqr_budget} is above --budget {s.budget}; phase 1 is part of the budget")
+
+
+def resume_session(folder: Path) -> Session:
+    """The session recorded in ``folder``, with its evaluations as the cache."""
+    path = folder / SESSION_FILE
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"--resume {folder}: no {SESSION_FILE} there; is it a session folder?") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: not a readable session file ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise UserError(f"{path}: not a session file of format {FORMAT}")
+    try:
+        settings = hparams.from_mapping(Settings, doc["settings"], "settings.")
+        user_base = hparams.from_mapping(EcuParams, tomllib.loads(doc["base_params_toml"]))
+        base = hparams.from_mapping(EcuParams, tomllib.loads(doc["start_params_toml"]))
+    except (KeyError, TypeError, tomllib.TOMLDecodeError) as e:
+        raise UserError(f"{path}: damaged session file ({e!r})") from None
+    except UserError as e:
+        raise UserError(f"{path}: {e}") from None
+    tg = target(settings.target)
+    s = Session(settings, tg, user_base, base, tg.knobs(settings, base), folder, doc.get("identification"))
+    s.cache = {_key(r["values"]): r for r in doc.get("evaluations", [])}
+    return s
+
+
+def _key(values: dict) -> str:
+    return json.dumps(values, sort_keys=True)
+
+
+class Progress:
+    """What the runner reports as it goes (the CLI puts it on a tqdm bar)."""
+
+    def __init__(self, advance: Callable[[float], None] = lambda n: None,
+                 best: Callable[[float], None] = lambda f: None, phase: Callable[[str, int], None] = lambda p, n: None):
+        self.advance, self.best, self.phase = advance, best, phase
+
+
+def _jobs(s: Session, params: EcuParams, validation: bool = False, trace: bool = False) -> list[Job]:
+    st, tg = s.settings, s.target
+    vehicle = load_vehicle(st.vehicle or None)
+    from calibration.session.targets import step_specs
+    steps = step_specs(st) if tg.uses_steps else ()
+    names = st.scenarios
+    if validation:
+        steps = steps + tg.validation_steps if tg.uses_steps else ()
+        names = st.scenarios + st.validation
+    return ([Job(params=params, vehicle=vehicle, tick_s=st.tick_s, step=sp, trace=trace) for sp in steps]
+            + [Job(params=params, vehicle=vehicle, tick_s=st.tick_s, scenario=scenarios.load(n), trace=trace)
+               for n in names])
+
+
+def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
+    """The whole session; on Ctrl-C it stops, keeps the best so far and writes the folder all the same."""
+    complete = True
+    with executor(workers, experiments.init_worker, (None,)) as pool:
+        def evaluate(cands: list[tuple[dict, EcuParams, str]]) -> tuple[list[dict], bool]:
+            """Records for (values, params, phase) candidates, in order, cached ones without running; after
+            Ctrl-C only the candidates whose every job finished."""
+            todo = [k for k, c in enumerate(cands) if _key(c[0]) not in s.cache]
+            jobs, owner = [], []
+            for k in todo:
+                js = _jobs(s, cands[k][1])
+                jobs += js
+                owner += [k] * len(js)
+            per = max(1, len(jobs) // max(1, len(todo)))
+            counted = [c[2] != "base" for c in cands]
+
+            def advance(n: int) -> None:  # the bar moves by candidates, a job at a time
+                k = owner[n - 1]
+                if counted[k]:
+                    progress.advance(1.0 / per)
+
+            results, ok = run_all(pool, experiments.run, jobs, advance)
+            out = []
+            for k, (values, _params, phase) in enumerate(cands):
+                key = _key(values)
+                if key in s.cache:
+                    r = s.cache[key]
+                    if counted[k]:
+                        progress.advance(1.0)
+                else:
+                    mine = [j for j, o in enumerate(owner) if o == k]
+                    if not all(j in results for j in mine):
+                        continue  # interrupted before this candidate finished
+                    res = [results[j] for j in mine]
+                    r = {"values": values, "fitness": s.target.fitness(s.settings, res), "results": res}
+                s.records.append({"n": len(s.records), "phase": phase,
+                                  **{f: r[f] for f in ("values", "fitness", "results")}})
+                out.append(s.records[-1])
+                progress.best(min(x["fitness"] for x in s.records))
+            return out, ok
+
+        progress.phase("search", s.settings.budget)
+        recs, ok = evaluate([({"base": True}, s.before, "base")])
+        complete = ok and bool(recs)
+        if complete:
+            complete = _search(s, evaluate)
+        _save(s, complete)
+        best = _best(s)
+        validation = {}
+        if complete and best is not None:
+            progress.phase("validation", 0)
+            validation, complete = _validate(s, pool, best)
+    return _finish(s, best, validation, complete)
+
+
+def _candidate(s: Session, unit: list[float]) -> tuple[dict, EcuParams | None]:
+    """Knob values at a unit point (rounded to 4 digits, so what is written is what was evaluated) and the
+    parameter set they make, None if the declared ranges or the target's constraints refuse it."""
+    values = {k.key: k.value(u) for k, u in zip(s.knobs, unit)}
+    try:
+        params = paramset.apply(s.base, s.target.overrides(values))
+    except UserError:
+        return values, None
+    return values, params if s.target.feasible(s.settings, s.base, params) else None
+
+
+def _search(s: Session, evaluate) -> bool:
+    start = [k.unit(_start_value(s.base, k)) for k in s.knobs]
+    gen = s.target.optimiser(s.settings, s.knobs, start)
+    used, budget = 0, s.settings.budget
+    try:
+        batch = next(gen)
+    except StopIteration:
+        return True
+    while used < budget:
+        batch = batch[:budget - used]
+        cands = [_candidate(s, u) for u in batch]
+        feasible = [(v, p, "search") for v, p in cands if p is not None]
+        recs, ok = evaluate(feasible)
+        if not ok:
+            return False
+        fit = iter(r["fitness"] for r in recs)
+        fits = [next(fit) if p is not None else None for _v, p in cands]
+        used += len(recs)
+        if used >= budget:
+            break
+        try:
+            batch = gen.send(fits)
+        except StopIteration:
+            break
+    gen.close()
+    return True
+
+
+def _start_value(base: EcuParams, k: Knob):
+    """The knob's value in the start set; knobs that are no parameter (alqg strengths) start at their low end."""
+    v = paramset.flat(base).get(k.key)
+    if v is None:
+        return k.choices[0] if k.choices else k.lo
+    value = v[0]
+    return value if k.choices else min(k.hi, max(k.lo, value))
+
+
+def _best(s: Session) -> dict | None:
+    """The pick: the trade-off's for a sweep, else the lowest fitness (the earliest of equals)."""
+    rows = [r for r in s.records]
+    if not rows:
+        return None
+    if s.target.tradeoff is not None and any(r["phase"] == "search" for r in rows):
+        from calibration.session.targets import sweep_pick
+        return sweep_pick(s.settings, s.target, [r for r in rows if r["phase"] == "search"])
+    return min(rows, key=lambda r: (r["fitness"], r["n"]))
+
+
+def best_params(s: Session, rec: dict) -> EcuParams:
+    if rec["phase"] == "base":
+        return s.before
+    return paramset.apply(s.base, s.target.overrides(rec["values"]))
+
+
+def lqr_equivalent(s: Session) -> dict | None:
+    """alqg: the best phase-1 record (ALQG reduced to LQR), i.e. what the lqr session would calibrate."""
+    rows = [r for r in s.records if r["phase"] == "search"
+            and all(r["values"][k.key] == _start_value(s.base, k) for k in s.knobs[len(LQR_KEYS):])]
+    return min(rows, key=lambda r: (r["fitness"], r["n"])) if rows else None
+
+
+def variants(s: Session, best: dict) -> dict[str, EcuParams]:
+    """The parameter sets the report compares: before, after (and for alqg the LQR it contains)."""
+    out = {"before": s.before, "after": best_params(s, best)}
+    if s.target.name == "alqg":
+        lq = lqr_equivalent(s)
+        if lq is not None:
+            w = {k: lq["values"][k] for k in LQR_KEYS}
+            out["lqr"] = paramset.apply(dataclasses.replace(s.user_base, controller="lqr"), w)
+    return out
+
+
+def _validate(s: Session, pool, best: dict) -> tuple[dict, bool]:
+    """Every variant on the tuning and validation sets, with traces for the overlays."""
+    vs = variants(s, best)
+    jobs, owner = [], []
+    for name, params in vs.items():
+        js = _jobs(s, params, validation=True, trace=True)
+        jobs += js
+        owner += [name] * len(js)
+    results, ok = run_all(pool, experiments.run, jobs)
+    if not ok:
+        return {}, False
+    out: dict[str, list[dict]] = {name: [] for name in vs}
+    for j, name in enumerate(owner):
+        out[name].append(results[j])
+    return out, True
+
+
+def _doc(s: Session, complete: bool) -> dict:
+    return {"format": FORMAT, "tool": "acc-hil calibrate", "target": s.target.name, "complete": complete,
+            "git_revision": git_revision(), "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(s.started)),
+            "settings": _jsonable(dataclasses.asdict(s.settings)),
+            "knobs": [dataclasses.asdict(k) for k in s.knobs],
+            "base_params_toml": hparams.to_toml(s.user_base), "start_params_toml": hparams.to_toml(s.base),
+            "identification": s.identification, "evaluations": s.records}
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _save(s: Session, complete: bool) -> None:
+    write_json(s.out / SESSION_FILE, _doc(s, complete))
+
+
+def _finish(s: Session, best: dict | None, validation: dict, complete: bool) -> Outcome:
+    from calibration.session import report
+    doc = _doc(s, complete)
+    files = [s.out / SESSION_FILE]
+    summary = {"target": s.target.name, "complete": complete, "out_dir": str(s.out),
+               "evaluations": sum(r["phase"] != "base" for r in s.records), "budget": s.settings.budget}
+    if best is not None:
+        before = next(r for r in s.records if r["phase"] == "base")
+        after_params = best_params(s, best)
+        header = (f"acc-hil calibrate {s.target.name}: {'complete' if complete else 'INTERRUPTED, best so far'}; "
+                  f"session {s.out}\nonly the values that differ from the base; over a base other than the "
+                  f"defaults: acc-hil params merge BASE calibrated.toml -o FULL.toml")
+        source = f"acc-hil calibrate {s.target.name} session {s.out} at {doc['git_revision'] or 'unknown revision'}"
+        after_params = dataclasses.replace(after_params, source=source[:400])
+        write_text(s.out / "calibrated.toml", paramset.overlay_toml(s.user_base, after_params, header))
+        files.append(s.out / "calibrated.toml")
+        summary.update(fitness_before=before["fitness"], fitness_after=best["fitness"], best_evaluation=best["n"],
+                       changed=paramset.diff(s.user_base, after_params))
+        doc.update(best=best["n"], fitness_before=before["fitness"], fitness_after=best["fitness"],
+                   validation=_strip_traces(validation))
+        files += report.write(s, doc, best, validation)
+    write_json(s.out / SESSION_FILE, doc)
+    summary["files"] = [str(f) for f in files]
+    return Outcome(complete=complete, best=best or {}, files=files, summary=summary)
+
+
+def _strip_traces(validation: dict) -> dict:
+    return {name: [{k: v for k, v in r.items() if k != "trace"} for r in rs] for name, rs in validation.items()}
+

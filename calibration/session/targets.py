@@ -1,0 +1,336 @@
+"""The five calibration targets: what each tunes, on what, by which optimiser, against which objective.
+
+================  ===========================================  =================  ==========================
+target            knobs                                        optimiser          objective (lower is better)
+================  ===========================================  =================  ==========================
+fuzzy-pid         throttle.k_fe, k_fec, k_fp, k_fi (+ the      particle swarm     w_tr rise + w_os overshoot
+                  Ziegler-Nichols factors with --zn)                              + w_iae IAE, mean of steps
+buffer-zone       switching.buffer_mps2                        sweep, trade-off   actuator switches vs accel
+                                                                                  tracking rms
+t-safety          switching.t_safety                           sweep, trade-off   CCS/ACC switches vs gap
+                                                                                  overshoot
+lqr               lqr.q_d_err, q_v_rel, q_a_f, r               coordinate descent J = w_d ms(d_err)
+                                                                                  + w_v ms(v_rel) + w_a ms(a)
+alqg              phase 1: lqr's knobs with ALQG reduced to    coordinate descent the same J
+                  LQR; phase 2: alqg.estimator and the
+                  strength of each rule level's box
+================  ===========================================  =================  ==========================
+
+ALQG contains LQR: with every rule level's box the single point 1 (times the nominal weights)
+and no Kalman filter (``alqg.estimator = false``) it computes LQR's gain and output exactly.
+So the alqg session's phase 1 is the lqr session's descent on that degenerate ALQG (the same
+points, the same fitness), and phase 2 opens the boxes from there, accepting only
+improvements: a calibrated ALQG never scores worse than a calibrated LQR on its tuning set.
+Phase 2's "strength" s of a level scales its box's factors in log from the point 1 (s = 0:
+that rule is off) to the declared default box (s = 1, the report's rules as acc_ecu.params
+declares them) and beyond (s up to 1.5).
+
+A collision, or a run that never follows a target where the objective needs it, costs
+``PENALTY`` on top, so no such candidate beats one that drove safely.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Generator
+
+from acc_ecu.params import AlqgParams, EcuParams
+from calibration.session.descent import descend
+from calibration.session.pso import PsoSettings, pso
+from calibration.session.space import Knob, knob
+from calibration.session.steps import StepSpec
+from calibration.session.sweep import pick, sweep
+from hilbase.errors import UserError
+from hilbase.params import param
+
+PENALTY = 1000.0
+ALQG_LEVELS = ("lowest", "lower", "nominal", "higher")
+STRENGTH_MAX = 1.5
+LQR_KEYS = ("lqr.q_d_err", "lqr.q_v_rel", "lqr.q_a_f", "lqr.r")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Settings:
+    """Everything that defines a session; session.json keeps it, and ``--resume`` reads it back through the
+    same schema."""
+
+    target: str
+    scenarios: tuple[str, ...] = ()
+    validation: tuple[str, ...] = ()
+    seed: int = param(1, 0, 2**32 - 1, "-", "optimiser seed")
+    budget: int = param(1, 1, 100_000, "-", "evaluations (candidate parameter sets)")
+    tick_s: float = param(0.01, 0.01, 0.02, "s", "ECU tick")
+    vehicle: str = param("", doc="vehicle name or file; empty: the default car")
+    bounds: tuple[str, ...] = ()  # KEY=LO:HI: search bounds replacing a knob's defaults
+    # fuzzy-pid
+    speeds_kph: tuple[float, ...] = param((30.0, 60.0, 90.0), 10.0, 180.0, "km/h", "step experiments' speeds")
+    step_mps2: float = param(0.5, 0.1, 2.0, "m/s^2", "acceleration step")
+    w_rise: float = param(1.0, 0.0, 100.0, "1/s", "fitness weight on the 10-90 % rise time")
+    w_overshoot: float = param(2.0, 0.0, 100.0, "-", "fitness weight on the overshoot (a fraction of the step)")
+    w_iae: float = param(1.0, 0.0, 100.0, "s/m", "fitness weight on the IAE of the acceleration")
+    zn: bool = param(False, doc="also tune the Ziegler-Nichols factors")
+    identify: bool = param(True, doc="measure K_u and T_u first (acc-hil identify at 50 km/h)")
+    noise: bool = param(True, doc="sensor noise in the step experiments (fixed seed)")
+    particles: int = param(10, 2, 200, "-", "swarm size")
+    # buffer-zone, t-safety
+    weight: float = param(0.5, 0.0, 1.0, "-", "pick: weight of the first cost against the second (0.5: the knee)")
+    # lqr, alqg
+    w_d_err: float = param(1.0, 0.0, 1e4, "1/m^2", "objective weight on the distance error's mean square")
+    w_v_rel: float = param(1.0, 0.0, 1e4, "s^2/m^2", "objective weight on the relative speed's mean square")
+    w_accel: float = param(1.0, 0.0, 1e4, "s^4/m^2", "objective weight on the acceleration's mean square")
+    box: float = param(10.0, 1.0, 1000.0, "-", "each lqr weight is searched within [1/box, box] times its base")
+    lqr_budget: int = param(24, 1, 100_000, "-", "alqg: evaluations of phase 1 (the lqr descent)")
+
+
+Optimiser = Generator[list[list[float]], list, object]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Target:
+    """One calibration target (see the module docstring's table)."""
+
+    name: str
+    summary: str
+    default_budget: int
+    default_scenarios: tuple[str, ...]
+    default_validation: tuple[str, ...]
+    # knobs(settings, base) -> the knobs (for alqg: both phases', phase 1 first)
+    knobs: Callable[[Settings, EcuParams], list[Knob]]
+    # fitness(settings, job results) -> float
+    fitness: Callable[[Settings, list[dict]], float]
+    # optimiser(settings, knobs, start point in unit coordinates) -> generator
+    optimiser: Callable[[Settings, list[Knob], list[float]], Optimiser]
+    # values of the knobs -> parameter values (the alqg strengths become box factors)
+    overrides: Callable[[dict], dict] = lambda values: dict(values)
+    # extra feasibility beyond the declared ranges (e.g. the sum constraint), given the candidate's params
+    feasible: Callable[[Settings, EcuParams, EcuParams], bool] = lambda s, base, p: True
+    # the start of the search: changes to the base before the knobs' start values are read
+    prepare: Callable[[EcuParams], EcuParams] = lambda base: base
+    controller: str | None = None  # the upper controller the target tunes ("before" is the base with it)
+    uses_steps: bool = False
+    tradeoff: tuple[str, str] | None = None  # sweeps: the two costs, as keys of :func:`costs`
+    validation_steps: tuple[StepSpec, ...] = field(default_factory=tuple)
+
+
+def _with_bounds(s: Settings, knobs: list[Knob]) -> list[Knob]:
+    """The knobs with any ``--bounds KEY=LO:HI`` applied (checked against the declared ranges)."""
+    from calibration.session.space import parse_bounds
+    given = {}
+    for text in s.bounds:
+        key, lo, hi = parse_bounds(text)
+        given[key] = (lo, hi)
+    keys = {k.key for k in knobs}
+    unknown = sorted(set(given) - keys)
+    if unknown:
+        raise UserError(f"--bounds '{unknown[0]}': not a knob of '{s.target}'; its knobs are {', '.join(sorted(keys))}")
+    return [knob(k.key, *given[k.key], log=k.log) if k.key in given and not k.choices else k for k in knobs]
+
+
+# ---- fuzzy-pid ----------------------------------------------------------------------------------------------
+
+FUZZY_KNOBS = (("throttle.k_fe", 0.1, 20.0, True), ("throttle.k_fec", 0.005, 5.0, True),
+               ("throttle.k_fp", 0.0, 2.0, False), ("throttle.k_fi", 0.0, 2.0, False))
+ZN_KNOBS = (("throttle.zn_kp_min", 0.05, 0.7, False), ("throttle.zn_kp_max", 0.1, 1.0, False),
+            ("throttle.zn_ti_max_tu", 0.5, 10.0, True), ("throttle.zn_ti_min_tu", 0.1, 5.0, True))
+
+
+def _fuzzy_knobs(s: Settings, base: EcuParams) -> list[Knob]:
+    spec = FUZZY_KNOBS + (ZN_KNOBS if s.zn else ())
+    return _with_bounds(s, [knob(k, lo, hi, log) for k, lo, hi, log in spec])
+
+
+def step_fitness(s: Settings, results: list[dict]) -> float:
+    """Mean over the steps of w_tr rise + w_os overshoot + w_iae IAE."""
+    per = [s.w_rise * r["rise_s"] + s.w_overshoot * r["overshoot"] + s.w_iae * r["iae_mps"] for r in results]
+    return sum(per) / len(per)
+
+
+def _pso(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
+    return pso(len(knobs), math.ceil(s.budget / s.particles), s.seed, PsoSettings(particles=s.particles), start)
+
+
+def step_specs(s: Settings) -> tuple[StepSpec, ...]:
+    return tuple(StepSpec(speed_kph=v, step_mps2=s.step_mps2, noise=s.noise) for v in s.speeds_kph)
+
+
+# ---- buffer-zone, t-safety ------------------------------------------------------------------------------------
+
+def costs(results: list[dict]) -> dict[str, float]:
+    """The sweeps' costs over a scenario set (one result per scenario)."""
+    n = len(results)
+    track = [r["accel_tracking_rms_mps2"] for r in results if r["accel_tracking_rms_mps2"] is not None]
+    return {"actuator_switches": float(sum(r["actuator_switches"] for r in results)),
+            "accel_tracking_rms_mps2": math.sqrt(sum(x * x for x in track) / len(track)) if track else PENALTY,
+            "ccs_acc_switches": float(sum(r["ccs_acc_switches"] for r in results)),
+            "gap_overshoot_m": sum(r["gap_overshoot_m"] for r in results) / n,
+            "collisions": float(sum(bool(r["collision"]) for r in results))}
+
+
+def _tradeoff_fitness(a: str, b: str) -> Callable[[Settings, list[dict]], float]:
+    """For the progress bar and convergence plot only (the pick is :func:`pick` over the whole sweep):
+    weight * a + (1 - weight) * b on costs scaled by typical magnitudes, plus collisions."""
+    def fitness(s: Settings, results: list[dict]) -> float:
+        c = costs(results)
+        return s.weight * c[a] / TYPICAL[a] + (1.0 - s.weight) * c[b] / TYPICAL[b] + PENALTY * c["collisions"]
+    return fitness
+
+
+TYPICAL = {"actuator_switches": 50.0, "accel_tracking_rms_mps2": 0.1, "ccs_acc_switches": 5.0, "gap_overshoot_m": 5.0}
+
+
+def _sweep(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
+    return sweep(s.budget)
+
+
+def sweep_pick(s: Settings, target: Target, records: list[dict]) -> dict:
+    """The record chosen on the trade-off among the sweep's collision-free points (all, if none is)."""
+    a, b = target.tradeoff
+    rows = [r for r in records if r["phase"] == "search"]
+    safe = [r for r in rows if not costs(r["results"])["collisions"]] or rows
+    ca = [costs(r["results"])[a] for r in safe]
+    cb = [costs(r["results"])[b] for r in safe]
+    return safe[pick(ca, cb, s.weight)]
+
+
+# ---- lqr, alqg ------------------------------------------------------------------------------------------------
+
+def following_cost(s: Settings, results: list[dict]) -> float:
+    """J = mean over scenarios of w_d ms(d_err) + w_v ms(v_rel) + w_a ms(a) while following, + penalties."""
+    total = 0.0
+    for r in results:
+        if r["ms_d_err_m2"] is None:
+            total += PENALTY
+            continue
+        total += s.w_d_err * r["ms_d_err_m2"] + s.w_v_rel * r["ms_v_rel_m2ps2"] + s.w_accel * r["ms_accel_m2ps4"]
+        total += PENALTY * bool(r["collision"])
+    return total / len(results)
+
+
+def _lqr_knobs(s: Settings, base: EcuParams) -> list[Knob]:
+    out = []
+    for key in LQR_KEYS:
+        v = getattr(base.lqr, key.split(".")[1])
+        if v <= 0.0:
+            raise UserError(f"'{key}' = {v} in the base parameter set: the descent scales the weights, so each "
+                            f"must be above 0")
+        lo, hi = knob(key).lo, knob(key).hi
+        out.append(knob(key, max(lo, v / s.box), min(hi, v * s.box), log=True))
+    return _with_bounds(s, out)
+
+
+def sum_constraint(s: Settings, base: EcuParams, p: EcuParams) -> bool:
+    """Eq. 32: Q1 + Q2 + Q3 + R >= C, C = alqg.sum_min_fraction times the base's sum."""
+    w, w0 = p.lqr, base.lqr
+    c = base.alqg.sum_min_fraction * (w0.q_d_err + w0.q_v_rel + w0.q_a_f + w0.r)
+    return w.q_d_err + w.q_v_rel + w.q_a_f + w.r >= c - 1e-12
+
+
+def _descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
+    x, _f = yield from descend(start, [len(k.choices) for k in knobs])
+    return x
+
+
+def _alqg_knobs(s: Settings, base: EcuParams) -> list[Knob]:
+    return _lqr_knobs(s, base) + [knob("alqg.estimator")] + [
+        Knob(key=f"alqg.strength.{lv}", lo=0.0, hi=STRENGTH_MAX) for lv in ALQG_LEVELS]
+
+
+def alqg_overrides(values: dict) -> dict:
+    """Strength s of each level -> that level's box factors: declared default ** s (s = 0: the point 1)."""
+    out, d = {}, AlqgParams()
+    for key, v in values.items():
+        if key.startswith("alqg.strength."):
+            lv = key.rsplit(".", 1)[1]
+            for end in ("lo", "hi"):
+                out[f"alqg.{lv}_{end}"] = float(f"{getattr(d, f'{lv}_{end}') ** v:.4g}")
+        else:
+            out[key] = v
+    return out
+
+
+def degenerate_alqg(base: EcuParams) -> EcuParams:
+    """ALQG reduced to LQR: every level's box the point 1, no Kalman filter (phase 1's configuration)."""
+    point = {f"{lv}_{end}": 1.0 for lv in ALQG_LEVELS for end in ("lo", "hi")}
+    return dataclasses.replace(base, controller="alqg", alqg=dataclasses.replace(base.alqg, estimator=False, **point))
+
+
+def _alqg_descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
+    """Phase 1: the lqr descent on the first four knobs, the rest held where ALQG is LQR, for
+    ``lqr_budget`` evaluations; phase 2: the descent on the rest from phase 1's best."""
+    n1 = len(LQR_KEYS)
+    choices = [len(k.choices) for k in knobs]
+    rest = list(start[n1:])
+    x1, f1 = yield from _within(descend(start[:n1], choices[:n1]), s.lqr_budget, lambda u: list(u) + rest)
+    if x1 is None:
+        return None
+    x2, _f = yield from _within(descend(rest, choices[n1:], fitness_start=f1), math.inf, lambda u: list(x1) + list(u))
+    return list(x1) + list(x2 or rest)
+
+
+def _within(gen, budget: float, widen: Callable[[list[float]], list[float]]):
+    """Drive a descent over some of the axes (``widen`` makes its points whole) for at most ``budget``
+    feasible evaluations, counting them as the session's runner does; its best (point, fitness)."""
+    used, best_x, best_f = 0, None, math.inf
+    try:
+        batch = next(gen)
+        while used < budget:
+            batch = batch[:int(min(len(batch), budget - used))]
+            fits = yield [widen(u) for u in batch]
+            for u, f in zip(batch, fits):
+                if f is not None:
+                    used += 1
+                    if f < best_f:
+                        best_x, best_f = tuple(u), f
+            if used >= budget:
+                break
+            batch = gen.send(fits)
+    except StopIteration as stop:
+        if stop.value is not None and stop.value[1] <= best_f:
+            best_x, best_f = stop.value
+    return best_x, best_f
+
+
+def _lqr_start(base: EcuParams) -> EcuParams:
+    return dataclasses.replace(base, controller="lqr")
+
+
+TARGETS: dict[str, Target] = {t.name: t for t in (
+    Target(name="fuzzy-pid", summary="throttle fuzzy-PID scaling factors by particle swarm on step responses",
+           default_budget=60, default_scenarios=(), default_validation=("cruise-50kph", "lead-sinusoidal-noisy"),
+           knobs=_fuzzy_knobs, fitness=step_fitness, optimiser=_pso, uses_steps=True,
+           validation_steps=(StepSpec(speed_kph=45.0), StepSpec(speed_kph=75.0),
+                             StepSpec(speed_kph=50.0, step_mps2=1.0))),
+    Target(name="buffer-zone", summary="throttle/brake buffer zone h: actuator switches against accel tracking",
+           default_budget=9, default_scenarios=("lead-sinusoidal-noisy", "stop-and-go-30kph", "approach-72kph-lead-50kph"),
+           default_validation=("lead-brakes-to-stop-40kph", "cut-in-40kph-lead-30kph"),
+           knobs=lambda s, base: _with_bounds(s, [knob("switching.buffer_mps2")]),
+           fitness=_tradeoff_fitness("actuator_switches", "accel_tracking_rms_mps2"), optimiser=_sweep,
+           tradeoff=("actuator_switches", "accel_tracking_rms_mps2")),
+    Target(name="t-safety", summary="CCS/ACC t_safety: mode switches against gap overshoot",
+           default_budget=9, default_scenarios=("lead-sinusoidal-set-speed-77kph", "approach-72kph-lead-50kph",
+                                                "cut-out-40kph-to-50kph"),
+           default_validation=("cut-in-50kph-lead-40kph", "cut-in-30kph-lead-40kph", "cut-out-30kph-to-40kph"),
+           knobs=lambda s, base: _with_bounds(s, [knob("switching.t_safety")]),
+           fitness=_tradeoff_fitness("ccs_acc_switches", "gap_overshoot_m"), optimiser=_sweep,
+           tradeoff=("ccs_acc_switches", "gap_overshoot_m")),
+    Target(name="lqr", summary="LQR weights Q, R by coordinate descent on the following cost",
+           default_budget=24, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
+                                                 "lead-brakes-to-stop-40kph"),
+           default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
+           knobs=_lqr_knobs, fitness=following_cost, optimiser=_descent, feasible=sum_constraint,
+           controller="lqr", prepare=_lqr_start),
+    Target(name="alqg", summary="ALQG: the lqr descent, then the rule boxes and the Kalman filter",
+           default_budget=40, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
+                                                 "lead-brakes-to-stop-40kph"),
+           default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
+           knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent, overrides=alqg_overrides,
+           feasible=sum_constraint, controller="alqg", prepare=degenerate_alqg),
+)}
+
+
+def target(name: str) -> Target:
+    if name not in TARGETS:
+        raise UserError(f"unknown calibration target '{name}'; known: {', '.join(TARGETS)}")
+    return TARGETS[name]
