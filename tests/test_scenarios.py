@@ -115,6 +115,68 @@ def test_bad_values_are_refused_with_key(tmp_path, change, key):
     assert key in msg and str(p) in msg and "\n" not in msg
 
 
+@pytest.mark.parametrize("change, message", [
+    (("lane_change_to = 1", ""), "'targets[0].lane_change_at_s' and 'targets[0].lane_change_to' go together"),
+    (("lane_change_at_s = 2.0", "lane_change_at_s = 12.0"),
+     "'targets[0].lane_change_at_s' = 12.0 exceeds 'duration_s' = 10.0"),
+    (("lane = 0", "lane = 0\nspeed_sine_amplitude_mps = 1.0"),
+     "'targets[0].speed_sine_amplitude_mps' = 1.0 would make the speed negative"),
+    (("lane = 0", "lane = 0\nsine_amplitude_mps = 1.0"), "unknown key 'targets[0].sine_amplitude_mps'"),
+    (("speed_t_s = [0.0, 5.0]", "speed_t_s = [0.0, 5.0, 6.0]"),
+     "'targets[0].speed_t_s' and 'targets[0].speed_mps' must have the same length"),
+    (("at_s = 4.0", "at_s = 11.0"), "'driver_events[0].at_s' = 11.0 exceeds 'duration_s' = 10.0"),
+    (('action = "cancel"', 'action = "cancel"\nvalue = 1.0'),
+     "'driver_events[0].value' does not apply to 'cancel'; remove it"),
+    (('action = "cancel"', 'action = "cancel"\nduration_s = 1.0'),
+     "'driver_events[0].duration_s' does not apply to 'cancel', only pedals are held; remove it"),
+    (("value = 12.0", ""), "missing key 'driver_events[1].value' ('set_speed' takes a number)"),
+    (("value = 12.0", "value = 80.0"), "'driver_events[1].value' = 80.0 is out of range [0.0, 70.0] for 'set_speed'"),
+    (("value = 12.0", "value = true"), "'driver_events[1].value' must be a number for 'set_speed', got True"),
+    (('action = "set_speed"', 'action = "main_switch"'),
+     "'driver_events[1].value' must be true or false for 'main_switch', got 12.0"),
+    (('action = "set_speed"', 'action = "time_gap"'),
+     "'driver_events[1].value' = 12.0 is out of range [0.8, 3.0] for 'time_gap'"),
+    (('action = "cancel"', 'action = "brake_pedal"\nduration_s = 20.0'),
+     "'driver_events[0].duration_s' = 20.0 exceeds 'duration_s' = 10.0"),
+    (("[ego]", "[road]\ngrade_t_s = [0.0, 5.0]\ngrade = [0.0]\n[ego]"),
+     "'road.grade_t_s' and 'road.grade' must have the same length"),
+    (("[ego]", "[road]\ngrade_t_s = [0.0, 5.0]\ngrade = [0.0, 0.5]\n[ego]"),
+     "'road.grade[1]' = 0.5 is out of range [-0.3, 0.3] -"),
+    (("[ego]", "[sensors]\nseed = 1.5\n[ego]"), "'sensors.seed' must be an integer, got 1.5"),
+    (("[ego]", "[driver]\nreaction_s = 0.0\n[ego]"), "'driver.reaction_s' = 0.0 is out of range [0.2, 5.0] s"),
+    (("[ego]", '[[faults]]\nkind = "lost"\nat_s = 2.0\n[ego]'),
+     "missing key 'faults[0].frame' (fault 'lost' acts on one frame)"),
+    (("[ego]", '[[faults]]\nkind = "babble"\nframe = "RADAR_OBJ_1"\nat_s = 2.0\n[ego]'),
+     "'faults[0].frame' = 'RADAR_OBJ_1' does not apply to fault 'babble', which acts on the bus; remove it"),
+    (("[ego]", '[[faults]]\nkind = "babble"\n[ego]'), "missing key 'faults[0].at_s'"),
+    (("[ego]", '[[faults]]\nkind = "babble"\nat_s = 12.0\n[ego]'),
+     "'faults[0].at_s' = 12.0 exceeds 'duration_s' = 10.0"),
+    (("[ego]", '[[faults]]\nkind = "jam"\nat_s = 2.0\n[ego]'), "'faults[0].kind' = 'jam' is unknown; use one of: "
+     "drop-one, drop-burst, lost, delay, bad-crc, frozen, frozen-data, out-of-range, second-sender, babble, "
+     "ecu-silent, sensors-silent"),
+])
+def test_cross_key_rules_are_refused_with_their_keys(tmp_path, change, message):
+    assert change[0] in GOOD
+    p = tmp_path / "bad.toml"
+    p.write_text(GOOD.replace(*change, 1))
+    with pytest.raises(UserError) as e:
+        scenarios.load(p)
+    assert str(e.value).startswith(f"{p}: {message}")
+
+
+def test_each_action_takes_its_keys(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD.replace('action = "cancel"', 'action = "main_switch"\nvalue = false')
+                 + '[[driver_events]]\nat_s = 6.0\naction = "brake_pedal"\n'
+                 + '[[driver_events]]\nat_s = 7.0\naction = "accel_pedal"\nvalue = 30\nduration_s = 2.0\n'
+                 + '[[faults]]\nkind = "drop-burst"\nframe = "RADAR_OBJ_1"\nat_s = 3.0\nframes = 3\n')
+    sc = scenarios.load(p)
+    assert [(e.action, e.value, e.duration_s) for e in sc.driver_events] == [
+        ("set_speed", 12.0, None), ("main_switch", False, None), ("brake_pedal", None, 1.0),  # a pedal held 1 s
+        ("accel_pedal", 30.0, 2.0)]
+    assert sc.faults == (scenarios.FaultSpec(kind="drop-burst", frame="RADAR_OBJ_1", at_s=3.0, frames=3),)
+
+
 def test_malformed_toml_and_unknown_names(tmp_path):
     p = tmp_path / "broken.toml"
     p.write_text("name = [unclosed\n")

@@ -1,26 +1,29 @@
 """Scenario files: the TOML schema, its validation, and profile evaluation at time t.
 
-A scenario is checked whole before anything runs: every error names the key and
-the reason (``targets[0].speed_mps: ...``). Unknown keys are refused too, since a
-misspelt key silently ignored is a test that did not run.
+The file's tables are declared here as dataclasses and read by
+:func:`hilbase.params.from_mapping`, so a scenario is checked whole before anything
+runs and every error names the key and the reason (``targets[0].speed_mps[1]``).
+Unknown keys are refused too, since a misspelt key silently ignored is a test that
+did not run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
-from dataclasses import replace
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from hilbase.errors import UserError
-from hilbase.params import check_text, from_mapping, param, read_toml
+from hilbase.params import from_mapping, param, read_toml
 from vehicle_sim.sensors import SensorNoise
 
+MAX_DURATION_S = 3600.0
 LANES = (-1, 0, 1)
 BUTTON_ACTIONS = ("set", "resume", "cancel")
 # How long the driver's finger stays on a button (real presses last 0.1-0.3 s). The ECU counts a
@@ -28,37 +31,70 @@ BUTTON_ACTIONS = ("set", "resume", "cancel")
 # to 50 ms); a 0.1 s press left a real-time ECU on a loaded host 50 ms to catch it.
 PRESS_S = 0.3
 VALUE_ACTIONS = {"set_speed": (0.0, 70.0), "time_gap": (0.8, 3.0), "accel_pedal": (0.0, 100.0)}
+PEDALS = ("brake_pedal", "accel_pedal")
+PEDAL_HELD_S = 1.0  # a pedal event without duration_s
 ACTIONS = BUTTON_ACTIONS + tuple(VALUE_ACTIONS) + ("brake_pedal", "main_switch")
 
 
 @dataclass(frozen=True)
 class Ego:
-    initial_speed_mps: float
-    set_speed_mps: float
-    time_gap_s: float
-    engaged: bool
+    """The car under test and the driver's ACC settings at t = 0 (``[ego]``)."""
+
+    initial_speed_mps: float = param(lo=0.0, hi=70.0, unit="m/s", doc="speed at t = 0")
+    set_speed_mps: float = param(lo=0.0, hi=70.0, unit="m/s", doc="the driver's set speed")
+    time_gap_s: float = param(lo=0.8, hi=3.0, unit="s", doc="the driver's time-gap setting")
+    engaged: bool = param(True, doc="Set pressed at t = 0")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Target:
-    initial_gap_m: float
-    lane: int
-    speed_t_s: tuple[float, ...]
-    speed_mps: tuple[float, ...]
-    lane_change_at_s: float | None = None
-    lane_change_to: int | None = None
-    lane_change_duration_s: float = 2.0
-    sine_amplitude_mps: float = 0.0
-    sine_period_s: float = 20.0
-    length_m: float = 4.5
+    """Another car (``[[targets]]``): a speed profile, optionally a sinusoid on it and a lane change."""
+
+    initial_gap_m: float = param(lo=0.5, hi=500.0, unit="m", doc="bumper to bumper, ahead of ego")
+    lane: int = param(choices=LANES, doc="0 ego lane, -1 right, +1 left")
+    speed_t_s: tuple[float, ...] = param(lo=0.0, unit="s", doc="speed profile breakpoints", increasing=True)
+    speed_mps: tuple[float, ...] = param(lo=0.0, hi=70.0, unit="m/s",
+                                         doc="speed at the breakpoints, piecewise linear, held at the ends")
+    lane_change_at_s: float | None = param(None, 0.0, MAX_DURATION_S, "s", "the lane change begins")
+    lane_change_to: int | None = param(None, choices=LANES, doc="the lane it changes to")
+    lane_change_duration_s: float = param(2.0, 0.5, 10.0, "s", "how long the lane change takes")
+    sine_amplitude_mps: float = param(0.0, 0.0, 20.0, "m/s", "a sinusoid added to the profile",
+                                      key="speed_sine_amplitude_mps")
+    sine_period_s: float = param(20.0, 1.0, 600.0, "s", "its period", key="speed_sine_period_s")
+    length_m: float = param(4.5, 2.0, 20.0, "m", "body length")
+
+    def check(self) -> None:
+        if len(self.speed_t_s) != len(self.speed_mps):
+            raise UserError("'speed_t_s' and 'speed_mps' must have the same length")
+        if (self.lane_change_at_s is None) != (self.lane_change_to is None):
+            raise UserError("'lane_change_at_s' and 'lane_change_to' go together")
+        if self.sine_amplitude_mps > min(self.speed_mps):
+            raise UserError(f"'speed_sine_amplitude_mps' = {self.sine_amplitude_mps} would make the speed negative")
 
 
 @dataclass(frozen=True)
 class DriverEvent:
-    at_s: float
-    action: str
-    value: float = 0.0
-    duration_s: float = 0.0
+    """What the driver does at ``at_s`` (``[[driver_events]]``); ``value`` and ``duration_s`` as the action takes."""
+
+    at_s: float = param(lo=0.0, hi=MAX_DURATION_S, unit="s", doc="when")
+    action: str = param(choices=ACTIONS, doc="a button, a setting, a pedal or the main switch")
+    value: float | bool | None = param(None, doc="the setting, the accelerator's %, or the main switch on or off")
+    duration_s: float | None = param(None, 0.0, MAX_DURATION_S, "s", f"a pedal is held (default {PEDAL_HELD_S} s)")
+
+    def check(self) -> None:
+        """The keys the action takes, ``value`` in its range for the action."""
+        rng = VALUE_ACTIONS.get(self.action)
+        takes = "a number" if rng else "true or false" if self.action == "main_switch" else None
+        if takes is None and self.value is not None:
+            raise UserError(f"'value' does not apply to '{self.action}'; remove it")
+        if takes is not None and self.value is None:
+            raise UserError(f"missing key 'value' ('{self.action}' takes {takes})")
+        if takes is not None and isinstance(self.value, bool) != (rng is None):
+            raise UserError(f"'value' must be {takes} for '{self.action}', got {self.value!r}")
+        if rng and not rng[0] <= self.value <= rng[1]:
+            raise UserError(f"'value' = {self.value} is out of range [{rng[0]}, {rng[1]}] for '{self.action}'")
+        if self.duration_s is not None and self.action not in PEDALS:
+            raise UserError(f"'duration_s' does not apply to '{self.action}', only pedals are held; remove it")
 
 
 @dataclass(frozen=True)
@@ -82,17 +118,24 @@ FAULT_KINDS = FAULT_FRAME_KINDS + FAULT_BUS_KINDS
 class FaultSpec:
     """A fault to insert between the nodes and the bus (``[[faults]]``; see :mod:`calibration.inject`)."""
 
-    kind: str
-    frame: str | None = None     # the message, for the per-frame kinds
-    at_s: float = 10.0
-    duration_s: float = 1.0      # windowed kinds; lost, ecu-silent, sensors-silent last to the end
-    frames: int = 5              # drop-burst
-    delay_cycles: float = 1.0    # delay
-    babble_id: int = 0x001
+    kind: str = param(choices=FAULT_KINDS, doc="what goes wrong")
+    frame: str | None = param(None, doc="the message, for the per-frame kinds")
+    at_s: float = param(lo=0.0, hi=MAX_DURATION_S, unit="s", doc="when it begins")
+    duration_s: float = param(1.0, 0.0, MAX_DURATION_S, "s",
+                              "windowed kinds; lost, ecu-silent, sensors-silent last to the end")
+    frames: int = param(5, 1, 10_000, "frames", "drop-burst")
+    delay_cycles: float = param(1.0, 0.0, 100.0, "cycles", "delay")
+    babble_id: int = param(0x001, 0, 0x7FF, "", "the id babble floods the bus with")
 
-    def check(self, frames: tuple[str, ...]) -> None:
-        """Refuse a frame the network does not define (``frames``: its message names)."""
-        if self.frame is not None and self.frame not in frames:
+    def check(self, frames: tuple[str, ...] | None = None) -> None:
+        """Refuse a fault that cannot be inserted: a per-frame kind without a frame, a bus kind with one, and,
+        given the network's message names (``frames``), a frame the network does not define."""
+        if self.kind in FAULT_FRAME_KINDS and self.frame is None:
+            raise UserError(f"missing key 'frame' (fault '{self.kind}' acts on one frame)")
+        if self.kind in FAULT_BUS_KINDS and self.frame is not None:
+            raise UserError(f"'frame' = '{self.frame}' does not apply to fault '{self.kind}', which acts on the bus; "
+                            f"remove it")
+        if frames is not None and self.frame is not None and self.frame not in frames:
             raise UserError(f"fault '{self.label}': unknown frame '{self.frame}'; known: {', '.join(frames)}")
 
     @property
@@ -107,154 +150,68 @@ class FaultSpec:
 
 
 @dataclass(frozen=True)
-class Scenario:
-    name: str
-    description: str
-    duration_s: float
+class _Road:
+    """The road's grade over time (``[road]``)."""
+
+    grade_t_s: tuple[float, ...] = param((0.0,), 0.0, None, "s", "grade profile breakpoints", increasing=True)
+    grade: tuple[float, ...] = param((0.0,), -0.3, 0.3, "-", "rise over run at the breakpoints, piecewise linear")
+
+    def check(self) -> None:
+        if len(self.grade_t_s) != len(self.grade):
+            raise UserError("'grade_t_s' and 'grade' must have the same length")
+
+
+@dataclass(frozen=True)
+class _Sensors(SensorNoise):
+    """``[sensors]``: the noise switch and its seed beside the noise levels."""
+
+    noise: bool = param(True, doc="false: every measurement exact")
+    seed: int = param(1, 0, 2**32 - 1, "", "of the noise generator")
+
+
+@dataclass(frozen=True, kw_only=True)
+class _TopLevel:
+    """A scenario file's top-level keys that a :class:`Scenario` holds as the file has them."""
+
+    name: str = param(doc="names the run and its output folder")
+    description: str = param("", doc="one line, listed by acc-hil scenarios")
+    duration_s: float = param(lo=0.1, hi=MAX_DURATION_S, unit="s", doc="how long the run lasts")
+    vehicle: str | None = param(None, doc="a built-in vehicle or a vehicle TOML file (acc-hil run --vehicle)")
     ego: Ego
-    targets: tuple[Target, ...]
+    targets: tuple[Target, ...] = ()
+    driver_events: tuple[DriverEvent, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()  # injected between the nodes and the bus (SIL only; calibration.inject)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario(_TopLevel):
+    """A scenario as it runs: driver events in time order, the file's ``[road]``, ``[sensors]`` and ``[driver]``
+    tables flattened into fields of their own (so that a run can replace one, e.g. ``noise``)."""
+
     grade_t_s: tuple[float, ...]
     grade: tuple[float, ...]
-    driver_events: tuple[DriverEvent, ...]
     noise: bool
     seed: int
-    vehicle: str | None = None
-    sensor_noise: SensorNoise = SensorNoise()
-    takeover: TakeOverParams = TakeOverParams()
-    faults: tuple[FaultSpec, ...] = ()  # injected between the nodes and the bus (SIL only; calibration.inject)
+    sensor_noise: SensorNoise
+    takeover: TakeOverParams
 
     def grade_at(self, t_s: float) -> float:
         return float(np.interp(t_s, self.grade_t_s, self.grade))
 
     def without_noise(self) -> "Scenario":
-        return replace(self, noise=False)
+        return dataclasses.replace(self, noise=False)
 
 
-class _Table:
-    """Typed, range-checked reads from one TOML table, naming the full key on error."""
-
-    def __init__(self, data: Any, where: str):
-        if not isinstance(data, dict):
-            raise UserError(f"'{where.rstrip('.') or 'file'}' must be a table")
-        self.data, self.where, self.used = data, where, set()
-
-    def _get(self, key, required, default):
-        self.used.add(key)
-        if key not in self.data:
-            if required:
-                raise UserError(f"missing key '{self.where}{key}'")
-            return default, False
-        return self.data[key], True
-
-    def number(self, key, lo=None, hi=None, required=True, default=None, integer=False):
-        v, present = self._get(key, required, default)
-        if not present:
-            return v
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
-            raise UserError(f"'{self.where}{key}' must be {'an integer' if integer else 'a number'}, got {v!r}")
-        if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise UserError(f"'{self.where}{key}' = {v} is out of range [{lo}, {hi}]")
-        return v if integer else float(v)
-
-    def boolean(self, key, required=True, default=None):
-        v, present = self._get(key, required, default)
-        if present and not isinstance(v, bool):
-            raise UserError(f"'{self.where}{key}' must be true or false, got {v!r}")
-        return v
-
-    def string(self, key, required=True, default=None, choices=None):
-        v, present = self._get(key, required, default)
-        if present and not isinstance(v, str):
-            raise UserError(f"'{self.where}{key}' must be a string, got {v!r}")
-        if present:
-            check_text(self.where + key, v)
-        if present and choices is not None and v not in choices:
-            raise UserError(f"'{self.where}{key}' = '{v}' is unknown; use one of: {', '.join(map(str, choices))}")
-        return v
-
-    def series(self, key, lo=None, hi=None, required=True, default=None, increasing=False):
-        v, present = self._get(key, required, default)
-        if not present:
-            return v
-        if not isinstance(v, list) or not v:
-            raise UserError(f"'{self.where}{key}' must be a non-empty array of numbers")
-        for i, x in enumerate(v):
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise UserError(f"'{self.where}{key}[{i}]' must be a number, got {x!r}")
-            if (lo is not None and x < lo) or (hi is not None and x > hi):
-                raise UserError(f"'{self.where}{key}[{i}]' = {x} is out of range [{lo}, {hi}]")
-        if increasing and any(b <= a for a, b in zip(v, v[1:])):
-            raise UserError(f"'{self.where}{key}' breakpoints must be strictly increasing")
-        return tuple(float(x) for x in v)
-
-    def tables(self, key):
-        v, present = self._get(key, False, [])
-        if not isinstance(v, list):
-            raise UserError(f"'{self.where}{key}' must be an array of tables ([[{key}]])")
-        return [_Table(x, f"{self.where}{key}[{i}].") for i, x in enumerate(v)]
-
-    def table(self, key, required=True):
-        v, present = self._get(key, required, {})
-        return _Table(v, f"{self.where}{key}.")
-
-    def done(self):
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise UserError(f"unknown key '{self.where}{extra[0]}'")
+def _fields(obj: Any, cls: type) -> dict[str, Any]:
+    """The values of ``obj`` (of a subclass of ``cls``) that ``cls`` declares."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(cls)}
 
 
-def _target(t: _Table, duration_s: float) -> Target:
-    gap = t.number("initial_gap_m", 0.5, 500.0)
-    lane = t.number("lane", integer=True)
-    if lane not in LANES:
-        raise UserError(f"'{t.where}lane' = {lane} is unknown; use -1, 0 or 1")
-    ts = t.series("speed_t_s", 0.0, None, increasing=True)
-    vs = t.series("speed_mps", 0.0, 70.0)
-    if len(ts) != len(vs):
-        raise UserError(f"'{t.where}speed_t_s' and '{t.where}speed_mps' must have the same length")
-    at = t.number("lane_change_at_s", 0.0, duration_s, required=False)
-    to = t.number("lane_change_to", integer=True, required=False)
-    if (at is None) != (to is None):
-        raise UserError(f"'{t.where}lane_change_at_s' and '{t.where}lane_change_to' go together")
-    if to is not None and to not in LANES:
-        raise UserError(f"'{t.where}lane_change_to' = {to} is unknown; use -1, 0 or 1")
-    dur = t.number("lane_change_duration_s", 0.5, 10.0, required=False, default=2.0)
-    amp = t.number("speed_sine_amplitude_mps", 0.0, 20.0, required=False, default=0.0)
-    period = t.number("speed_sine_period_s", 1.0, 600.0, required=False, default=20.0)
-    if amp and amp > min(vs):
-        raise UserError(f"'{t.where}speed_sine_amplitude_mps' = {amp} would make the speed negative")
-    length = t.number("length_m", 2.0, 20.0, required=False, default=4.5)
-    t.done()
-    return Target(gap, lane, ts, vs, at, to, dur, amp, period, length)
-
-
-def _event(e: _Table, duration_s: float) -> DriverEvent:
-    at = e.number("at_s", 0.0, duration_s)
-    action = e.string("action", choices=ACTIONS)
-    value, dur = 0.0, 0.0
-    if action in VALUE_ACTIONS:
-        lo, hi = VALUE_ACTIONS[action]
-        value = e.number("value", lo, hi)
-    elif action == "main_switch":
-        value = float(e.boolean("value"))
-    if action in ("brake_pedal", "accel_pedal"):
-        dur = e.number("duration_s", 0.0, duration_s, required=False, default=1.0)
-    e.done()
-    return DriverEvent(at, action, value, dur)
-
-
-def _fault(f: _Table, duration_s: float) -> FaultSpec:
-    kind = f.string("kind", choices=FAULT_KINDS)
-    frame = f.string("frame", required=kind in FAULT_FRAME_KINDS, default=None)
-    if frame is not None and kind not in FAULT_FRAME_KINDS:
-        raise UserError(f"'{f.where}frame': fault '{kind}' acts on the bus, not on one frame; remove 'frame'")
-    spec = FaultSpec(kind=kind, frame=frame, at_s=f.number("at_s", 0.0, duration_s),
-                     duration_s=f.number("duration_s", 0.0, 3600.0, required=False, default=1.0),
-                     frames=f.number("frames", 1, 10_000, required=False, default=5, integer=True),
-                     delay_cycles=f.number("delay_cycles", 0.0, 100.0, required=False, default=1.0),
-                     babble_id=f.number("babble_id", 0, 0x7FF, required=False, default=1, integer=True))
-    f.done()
-    return spec
+def _timeline(events: tuple[DriverEvent, ...]) -> tuple[DriverEvent, ...]:
+    """Driver events in time order, each pedal with how long it is held."""
+    held = (dataclasses.replace(e, duration_s=PEDAL_HELD_S) if e.action in PEDALS and e.duration_s is None else e
+            for e in events)
+    return tuple(sorted(held, key=lambda e: e.at_s))
 
 
 def _check_presses(events: tuple[DriverEvent, ...], engaged: bool) -> None:
@@ -269,42 +226,38 @@ def _check_presses(events: tuple[DriverEvent, ...], engaged: bool) -> None:
         last[e.action] = (e.at_s, f"the '{e.action}' at {e.at_s} s")
 
 
-def parse(data: dict, source: str) -> Scenario:
-    """Validate a parsed TOML document; raise UserError("<source>: <key>: <reason>")."""
+@dataclass(frozen=True, kw_only=True)
+class _File(_TopLevel):
+    """A scenario file as written, its tables nested; :meth:`scenario` makes the :class:`Scenario` of it."""
+
+    road: _Road = _Road()
+    sensors: _Sensors = _Sensors()
+    driver: TakeOverParams = TakeOverParams()
+
+    def check(self) -> None:
+        """What no single table knows: times within the run, and presses of one button a press apart."""
+        times = ([(f"targets[{i}].lane_change_at_s", t.lane_change_at_s) for i, t in enumerate(self.targets)]
+                 + [(f"driver_events[{i}].{k}", getattr(e, k)) for i, e in enumerate(self.driver_events)
+                    for k in ("at_s", "duration_s")]
+                 + [(f"faults[{i}].at_s", f.at_s) for i, f in enumerate(self.faults)])
+        for key, t in times:
+            if t is not None and t > self.duration_s:
+                raise UserError(f"'{key}' = {t} exceeds 'duration_s' = {self.duration_s}")
+        _check_presses(_timeline(self.driver_events), self.ego.engaged)
+
+    def scenario(self) -> Scenario:
+        return Scenario(**_fields(self, _TopLevel) | {"driver_events": _timeline(self.driver_events)},
+                        grade_t_s=self.road.grade_t_s, grade=self.road.grade, noise=self.sensors.noise,
+                        seed=self.sensors.seed, sensor_noise=SensorNoise(**_fields(self.sensors, SensorNoise)),
+                        takeover=self.driver)
+
+
+def parse(data: Mapping[str, Any], source: str) -> Scenario:
+    """Validate a parsed TOML document; raise UserError("<source>: <reason naming the key>")."""
     try:
-        top = _Table(data, "")
-        name = top.string("name")
-        description = top.string("description", required=False, default="")
-        duration = top.number("duration_s", 0.1, 3600.0)
-        eg = top.table("ego")
-        ego = Ego(eg.number("initial_speed_mps", 0.0, 70.0), eg.number("set_speed_mps", 0.0, 70.0),
-                  eg.number("time_gap_s", 0.8, 3.0), eg.boolean("engaged", required=False, default=True))
-        eg.done()
-        targets = tuple(_target(t, duration) for t in top.tables("targets"))
-        road = top.table("road", required=False)
-        grade_t = road.series("grade_t_s", 0.0, None, required=False, default=(0.0,), increasing=True)
-        grade = road.series("grade", -0.3, 0.3, required=False, default=(0.0,))
-        if len(grade_t) != len(grade):
-            raise UserError("'road.grade_t_s' and 'road.grade' must have the same length")
-        road.done()
-        events = tuple(sorted((_event(e, duration) for e in top.tables("driver_events")), key=lambda e: e.at_s))
-        _check_presses(events, ego.engaged)
-        sensors = top.table("sensors", required=False)
-        noise = sensors.boolean("noise", required=False, default=True)
-        seed = sensors.number("seed", 0, 2**32 - 1, required=False, default=1, integer=True)
-        sigmas = {k: v for k, v in sensors.data.items() if k not in sensors.used}
-        sensor_noise = from_mapping(SensorNoise, sigmas, "sensors.")
-        sensors.used.update(sigmas)
-        faults = tuple(_fault(f, duration) for f in top.tables("faults"))
-        driver = top.table("driver", required=False)
-        takeover = from_mapping(TakeOverParams, driver.data, "driver.")
-        driver.used.update(driver.data)
-        vehicle = top.string("vehicle", required=False, default=None)
-        top.done()
+        return from_mapping(_File, data).scenario()
     except UserError as e:
         raise UserError(f"{source}: {e}") from None
-    return Scenario(name, description, duration, ego, targets, grade_t, grade, events, noise, seed, vehicle,
-                    sensor_noise, takeover, faults)
 
 
 def _builtin_dir():
