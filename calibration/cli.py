@@ -14,6 +14,7 @@ from acc_ecu.tick import tick_option
 from acc_ecu.upper import REGISTRY
 from calibration import faults
 from calibration import identify as throttle_id
+from calibration import paramset
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.session.cli import calibrate
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
@@ -25,6 +26,7 @@ from embedded_bus.__main__ import start as start_bus
 from hilbase import params as hparams
 from hilbase.cli import bus_options, run_command, user_errors
 from hilbase.errors import UserError
+from hilbase.usage import write_text
 from vehicle_sim import scenario as scenarios
 from vehicle_sim.vehicle import load_vehicle
 
@@ -153,13 +155,47 @@ def bus(host, port, bitrate, queue_depth, stats_out):
     start_bus(host, port, bitrate, queue_depth, stats_out)
 
 
-@main.command()
+@main.group(invoke_without_command=True)
 @click.option("--params", "params_path", type=click.Path(dir_okay=False), default=None,
               help="Show this calibration file over the defaults.")
+@click.pass_context
 @user_errors
-def params(params_path):
-    """Print the ECU calibration as TOML: every parameter with unit, range and meaning."""
-    click.echo(hparams.to_toml(load_params(params_path, None)), nl=False)
+def params(ctx, params_path):
+    """Print the ECU calibration as TOML: every parameter with unit, range and meaning; or diff and merge sets."""
+    if ctx.invoked_subcommand is None:
+        click.echo(hparams.to_toml(load_params(params_path, None)), nl=False)
+    elif params_path is not None:
+        raise UserError(f"--params goes with 'acc-hil params' alone; 'params {ctx.invoked_subcommand}' takes files")
+
+
+@params.command("diff")
+@click.argument("a", type=click.Path(dir_okay=False))
+@click.argument("b", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="The differences as JSON.")
+@user_errors
+def params_diff(a, b, as_json):
+    """What differs between two calibration files (each over the defaults), with units and declared ranges.
+    Exit status 0 whether or not they differ."""
+    rows = paramset.diff(load_params(a), load_params(b))
+    click.echo(json.dumps(rows, indent=2) if as_json else paramset.diff_text(rows, a, b), nl=as_json)
+
+
+@params.command("merge")
+@click.argument("base", type=click.Path(dir_okay=False))
+@click.argument("overlay", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The merged, complete parameter set (a new file; refused if it exists).")
+@user_errors
+def params_merge(base, overlay, output):
+    """BASE with OVERLAY's values over it (e.g. a session's calibrated.toml over the set it tuned), checked
+    whole, written as a complete calibration file."""
+    if output.exists():
+        raise UserError(f"{output} exists; choose another -o")
+    merged = paramset.merge_files(base, overlay)
+    if not output.parent.is_dir():
+        raise UserError(f"{output.parent}: no such directory")
+    write_text(output, hparams.to_toml(merged))
+    click.echo(f"wrote {output}")
 
 
 @main.command("scenarios")

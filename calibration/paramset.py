@@ -82,7 +82,7 @@ def overlay_toml(base: EcuParams, new: EcuParams, header: str = "") -> str:
         table, _, name = key.rpartition(".")
         was = f"was {fb[key][0]!r}"
         rng = f" [{lo}, {hi}]" if lo is not None or hi is not None else ""
-        line = f"{name} = {hparams._toml_value(value)}  # {unit}{rng} {was}".replace("#  ", "# ")
+        line = f"{name} = {hparams.toml_value(value)}  # {unit}{rng} {was}".replace("#  ", "# ")
         (tables.setdefault(table, []) if table else top).append(line)
     head = "".join(f"# {h}\n" for h in header.splitlines())
     parts = ["\n".join(top)] + [f"[{t}]\n" + "\n".join(lines) for t, lines in tables.items()]

@@ -163,8 +163,10 @@ def rising_edges(x: np.ndarray) -> int:
     return int(np.count_nonzero(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0))
 
 
-def actuator_switches(thr: Series, brk: Series, half_tick_s: float) -> tuple[int, int]:
-    """(overlap ticks, changes between throttle, brake and neither) from the ECU's actuator frames.
+def actuator_switches(thr: Series, brk: Series, half_tick_s: float) -> tuple[int, int, int]:
+    """(overlap ticks, changes between throttle, brake and neither, throttle/brake alternations) from the
+    ECU's actuator frames. An alternation is a change of the actuator in use, coasting in between not
+    counted: the chattering the buffer zone is there to prevent.
 
     Throttle and brake frames of one ECU tick leave a fraction of a millisecond apart: each
     throttle frame is paired with the brake frame nearest to it (same tick), not the one before.
@@ -172,7 +174,9 @@ def actuator_switches(thr: Series, brk: Series, half_tick_s: float) -> tuple[int
     thr_on = thr.values.get("ThrottleActive", np.zeros(0)) > 0.5
     brk_on = brk.nearest(thr.t_s, "BrakeActive", half_tick_s, default=0.0) > 0.5
     state = thr_on.astype(int) - brk_on.astype(int)
-    return int(np.count_nonzero(thr_on & brk_on)), int(np.count_nonzero(state[1:] != state[:-1]))
+    active = state[state != 0]
+    return (int(np.count_nonzero(thr_on & brk_on)), int(np.count_nonzero(state[1:] != state[:-1])),
+            int(np.count_nonzero(active[1:] != active[:-1])))
 
 
 def following_errors(truth: dict[str, np.ndarray], status: Series) -> tuple[np.ndarray, np.ndarray]:
@@ -187,11 +191,12 @@ def following_errors(truth: dict[str, np.ndarray], status: Series) -> tuple[np.n
 
 def _trace_kpis(status: Series, thr: Series, brk: Series, tick: dict) -> dict:
     """What the ECU's own frames tell, with or without ground truth."""
-    overlap, switches = actuator_switches(thr, brk, 0.5e-3 * tick.get("period_nominal_ms", 10.0))
+    overlap, switches, alternations = actuator_switches(thr, brk, 0.5e-3 * tick.get("period_nominal_ms", 10.0))
     return {
         "mode_switches": mode_switches(status),
         "actuator_overlap_ticks": overlap,
         "actuator_switches": switches,
+        "actuator_alternations": alternations,
         "fcw_count": rising_edges(status.values.get("FCW", np.zeros(0))),
         "aeb_count": rising_edges(brk.values.get("EmergencyBrake", np.zeros(0))),
         "fault_count": fault_count(status),
@@ -279,7 +284,8 @@ def human(s: dict) -> str:
             f"rms relative speed {f(s['rms_rel_speed_mps'], 'm/s')}",
             f"  accel {s['min_accel_mps2']:.2f}..{s['max_accel_mps2']:.2f} m/s^2, jerk p95 "
             f"{s['jerk_p95_mps3']:.2f} m/s^3, final speed {s['final_speed_mps']:.2f} m/s"]
-    lines.append(f"  mode switches {s['mode_switches']}, actuator switches {s['actuator_switches']}, "
+    lines.append(f"  mode switches {s['mode_switches']}, actuator switches {s['actuator_switches']} "
+                 f"({s.get('actuator_alternations', 'n/a')} throttle/brake alternations), "
                  f"throttle+brake overlap {s['actuator_overlap_ticks']} ticks, {s['frames_logged']} frames logged")
     if iso is not None:
         lines.append(

@@ -185,13 +185,13 @@ def to_toml(obj: Any) -> str:
     for key, value, unit, lo, hi, doc in describe(obj):
         table, _, name = key.rpartition(".")
         rng = f" [{lo}, {hi}]" if lo is not None or hi is not None else ""
-        line = f"{name} = {_toml_value(value)}" + (f"  # {unit}{rng} {doc}".rstrip() if unit or rng or doc else "")
+        line = f"{name} = {toml_value(value)}" + (f"  # {unit}{rng} {doc}".rstrip() if unit or rng or doc else "")
         (tables.setdefault(table, []) if table else top).append(line)
     parts = ["\n".join(top)] + [f"[{t}]\n" + "\n".join(lines) for t, lines in tables.items()]
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):

@@ -161,5 +161,5 @@ _command("fuzzy-pid", [
 _command("buffer-zone", [_WEIGHT])
 _command("t-safety", [_WEIGHT])
 _command("lqr", _OBJ)
-_command("alqg", _OBJ + [click.option("--lqr-budget", type=int, default=24, show_default=True,
+_command("alqg", _OBJ + [click.option("--lqr-budget", type=int, default=20, show_default=True,
                                       help="Evaluations of phase 1, the lqr descent (part of --budget).")])

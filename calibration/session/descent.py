@@ -4,7 +4,7 @@ One coordinate at a time: its two neighbours at the present step (unit-cube coor
 a log-scaled knob steps by a factor) are evaluated together, and the better one is taken if
 it improves on the present point; a choice knob tries its other values instead. After a sweep
 that moved nothing, the step halves; the descent ends below ``min_step`` or when the caller
-stops it (the budget). A point is never proposed twice. Infeasible candidates (the caller's
+stops it (the budget). A candidate is never proposed twice. Infeasible candidates (the caller's
 constraints, e.g. the sum constraint of eq. 32) come back as None: they cost nothing and never
 win.
 
@@ -13,17 +13,21 @@ A generator: it yields batches of points and receives their fitness (None: infea
 
 from __future__ import annotations
 
-from typing import Generator, Sequence
+from typing import Callable, Generator, Hashable, Sequence
 
 Point = tuple[float, ...]
 
 
 def descend(start: Sequence[float], choices: Sequence[int], step: float = 0.25, min_step: float = 1 / 64,
-            fitness_start: float | None = None) -> Generator[list[list[float]], list[float | None], tuple[Point, float]]:
+            fitness_start: float | None = None, key: Callable[[Point], Hashable] = lambda x: x,
+            seen: set | None = None) -> Generator[list[list[float]], list[float | None], tuple[Point, float]]:
     """From ``start`` (evaluated first unless ``fitness_start`` is given); ``choices[i]`` > 0: axis i is a
-    choice among that many values (unit cell centres), else continuous. Returns the best point and fitness."""
+    choice among that many values (unit cell centres), else continuous. ``key`` says when two points are the
+    same candidate (the caller rounds values, so nearby points can be), ``seen`` the keys already evaluated
+    (shared between descents over parts of one space). Returns the best point and fitness."""
     x: Point = tuple(float(u) for u in start)
-    seen = {x}
+    seen = set() if seen is None else seen
+    seen.add(key(x))
     f = fitness_start
     if f is None:
         (f,) = yield [list(x)]
@@ -32,10 +36,13 @@ def descend(start: Sequence[float], choices: Sequence[int], step: float = 0.25, 
     while step >= min_step:
         moved = False
         for axis in range(len(x)):
-            cands = [c for c in _neighbours(x, axis, step, choices[axis]) if c not in seen]
+            cands = []
+            for c in _neighbours(x, axis, step, choices[axis]):
+                if key(c) not in seen:
+                    seen.add(key(c))
+                    cands.append(c)
             if not cands:
                 continue
-            seen.update(cands)
             fits = yield [list(c) for c in cands]
             ok = [(fc, c) for fc, c in zip(fits, cands) if fc is not None]
             if ok:

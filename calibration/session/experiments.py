@@ -91,7 +91,8 @@ def scenario_metrics(job: Job, network: Network) -> dict:
     track = a_req[engaged] - a[engaged]
     out = {"label": sc.name, **{k: s[k] for k in (
         "collision", "min_gap_m", "min_ttc_s", "rms_distance_error_m", "max_abs_distance_error_m",
-        "rms_rel_speed_mps", "jerk_p95_mps3", "mode_switches", "actuator_switches", "fault_count", "aeb_count",
+        "rms_rel_speed_mps", "jerk_p95_mps3", "mode_switches", "actuator_switches", "actuator_alternations",
+        "fault_count", "aeb_count",
         "final_speed_mps")},
         "ms_d_err_m2": _mean_square(d_err[following]), "ms_v_rel_m2ps2": _mean_square(v_rel[following]),
         "ms_accel_m2ps4": _mean_square(a[following]),

@@ -4,6 +4,7 @@ figures and one self-contained report.html (figures inlined, no network)."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import math
 from pathlib import Path
@@ -17,7 +18,8 @@ STEP_COLUMNS = (("rise_s", "rise 10-90 % s", "{:.3f}"), ("overshoot", "overshoot
 SCENARIO_COLUMNS = (("rms_distance_error_m", "RMS d_err m", "{:.2f}"), ("rms_rel_speed_mps", "RMS v_rel m/s", "{:.2f}"),
                     ("jerk_p95_mps3", "jerk p95 m/s³", "{:.2f}"),
                     ("accel_tracking_rms_mps2", "accel tracking RMS m/s²", "{:.3f}"),
-                    ("actuator_switches", "actuator sw.", "{}"), ("ccs_acc_switches", "CCS/ACC sw.", "{}"),
+                    ("actuator_switches", "actuator sw.", "{}"),
+                    ("actuator_alternations", "throttle/brake alt.", "{}"), ("ccs_acc_switches", "CCS/ACC sw.", "{}"),
                     ("gap_overshoot_m", "gap overshoot m", "{:.2f}"), ("min_gap_m", "min gap m", "{:.1f}"),
                     ("collision", "collision", "{}"))
 COLOURS = {"before": "#888888", "after": "#1f77b4", "lqr": "#d62728"}
@@ -170,7 +172,7 @@ def write(s, doc: dict, best: dict, validation: dict) -> list[Path]:
     rows = "".join(f"<tr><td>{html.escape(c['key'])}</td><td>{c['a']!r}</td><td>{c['b']!r}</td>"
                    f"<td>{html.escape(c['unit'])}</td><td>[{c['lo']}, {c['hi']}]</td></tr>" for c in changed
                    if c["key"] not in ("source",))
-    st = doc["settings"]
+    st = dataclasses.asdict(s.settings)
     state = "complete" if doc["complete"] else "INTERRUPTED: best so far"
     ident = doc.get("identification")
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>acc-hil calibrate {s.target.name}</title>

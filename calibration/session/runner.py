@@ -27,7 +27,7 @@ from calibration.executor import executor, run_all
 from calibration.session import experiments
 from calibration.session.experiments import Job
 from calibration.session.space import Knob
-from calibration.session.targets import LQR_KEYS, Settings, Target, target
+from calibration.session.targets import LQR_KEYS, Settings, Target, step_specs, target
 from hilbase import params as hparams
 from hilbase.errors import UserError
 from hilbase.usage import write_json, write_text
@@ -50,7 +50,8 @@ class Session:
     out: Path
     identification: dict | None = None
     records: list[dict] = field(default_factory=list)
-    cache: dict[str, dict] = field(default_factory=dict)  # from a resumed session.json: values -> record
+    cache: dict[str, dict] = field(default_factory=dict)  # parameter set -> its fitness and results
+    traces: dict[str, list[dict]] = field(default_factory=dict)  # parameter set -> its runs' traces (this process)
     started: float = field(default_factory=time.time)
 
     @property
@@ -101,7 +102,6 @@ def new_session(settings: Settings, params_path: str | None, out: Path) -> Sessi
     _check_inputs(settings, tg)
     base = tg.prepare(user_base)
     tg.knobs(settings, base)  # its bounds checked before anything runs
-    check_out_dir(out)
     ident = None
     if tg.uses_steps and settings.identify:
         vehicle = load_vehicle(settings.vehicle or None)
@@ -110,6 +110,7 @@ def new_session(settings: Settings, params_path: str | None, out: Path) -> Sessi
         base = paramset.apply(base, {f"throttle.{k}": v for k, v in values.items()})
         ident = {"speed_kph": ident_r.speed_kph, **values, "cycles": ident_r.cycles,
                  "amplitude_mps2": ident_r.amplitude_mps2}
+    check_out_dir(out)
     return Session(settings, tg, user_base, base, tg.knobs(settings, base), out, ident)
 
 
@@ -147,12 +148,16 @@ def resume_session(folder: Path) -> Session:
         raise UserError(f"{path}: {e}") from None
     tg = target(settings.target)
     s = Session(settings, tg, user_base, base, tg.knobs(settings, base), folder, doc.get("identification"))
-    s.cache = {_key(r["values"]): r for r in doc.get("evaluations", [])}
+    for r in doc.get("evaluations", []):
+        params = s.before if r["phase"] == "base" else _candidate(s, None, r["values"])[1]
+        if params is not None:
+            s.cache[_key(params)] = r
     return s
 
 
-def _key(values: dict) -> str:
-    return json.dumps(values, sort_keys=True)
+def _key(params: EcuParams) -> str:
+    """A candidate's identity: its whole parameter set (so the base and a search point equal to it are one)."""
+    return hparams.to_toml(params)
 
 
 class Progress:
@@ -163,17 +168,17 @@ class Progress:
         self.advance, self.best, self.phase = advance, best, phase
 
 
-def _jobs(s: Session, params: EcuParams, validation: bool = False, trace: bool = False) -> list[Job]:
+def _jobs(s: Session, params: EcuParams, held_out: bool = False) -> list[Job]:
+    """The tuning experiments of a candidate, or with ``held_out`` the validation ones; traced for the
+    overlays (a trace is kept in memory only, never in session.json)."""
     st, tg = s.settings, s.target
     vehicle = load_vehicle(st.vehicle or None)
-    from calibration.session.targets import step_specs
-    steps = step_specs(st) if tg.uses_steps else ()
-    names = st.scenarios
-    if validation:
-        steps = steps + tg.validation_steps if tg.uses_steps else ()
-        names = st.scenarios + st.validation
-    return ([Job(params=params, vehicle=vehicle, tick_s=st.tick_s, step=sp, trace=trace) for sp in steps]
-            + [Job(params=params, vehicle=vehicle, tick_s=st.tick_s, scenario=scenarios.load(n), trace=trace)
+    if held_out:
+        steps, names = tg.validation_steps if tg.uses_steps else (), st.validation
+    else:
+        steps, names = step_specs(st) if tg.uses_steps else (), st.scenarios
+    return ([Job(params=params, vehicle=vehicle, tick_s=st.tick_s, step=sp, trace=True) for sp in steps]
+            + [Job(params=params, vehicle=vehicle, tick_s=st.tick_s, scenario=scenarios.load(n), trace=True)
                for n in names])
 
 
@@ -184,7 +189,7 @@ def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
         def evaluate(cands: list[tuple[dict, EcuParams, str]]) -> tuple[list[dict], bool]:
             """Records for (values, params, phase) candidates, in order, cached ones without running; after
             Ctrl-C only the candidates whose every job finished."""
-            todo = [k for k, c in enumerate(cands) if _key(c[0]) not in s.cache]
+            todo = [k for k, c in enumerate(cands) if _key(c[1]) not in s.cache]
             jobs, owner = [], []
             for k in todo:
                 js = _jobs(s, cands[k][1])
@@ -200,8 +205,8 @@ def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
 
             results, ok = run_all(pool, experiments.run, jobs, advance)
             out = []
-            for k, (values, _params, phase) in enumerate(cands):
-                key = _key(values)
+            for k, (values, params, phase) in enumerate(cands):
+                key = _key(params)
                 if key in s.cache:
                     r = s.cache[key]
                     if counted[k]:
@@ -210,16 +215,19 @@ def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
                     mine = [j for j, o in enumerate(owner) if o == k]
                     if not all(j in results for j in mine):
                         continue  # interrupted before this candidate finished
+                    s.traces[key] = [results[j].pop("trace") for j in mine]
                     res = [results[j] for j in mine]
-                    r = {"values": values, "fitness": s.target.fitness(s.settings, res), "results": res}
-                s.records.append({"n": len(s.records), "phase": phase,
-                                  **{f: r[f] for f in ("values", "fitness", "results")}})
+                    r = {"fitness": s.target.fitness(s.settings, res), "results": res}
+                    s.cache[key] = r
+                s.records.append({"n": len(s.records), "phase": phase, "values": values,
+                                  "fitness": r["fitness"], "results": r["results"]})
                 out.append(s.records[-1])
                 progress.best(min(x["fitness"] for x in s.records))
             return out, ok
 
         progress.phase("search", s.settings.budget)
         recs, ok = evaluate([({"base": True}, s.before, "base")])
+        _save(s, False)
         complete = ok and bool(recs)
         if complete:
             complete = _search(s, evaluate)
@@ -232,10 +240,11 @@ def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
     return _finish(s, best, validation, complete)
 
 
-def _candidate(s: Session, unit: list[float]) -> tuple[dict, EcuParams | None]:
-    """Knob values at a unit point (rounded to 4 digits, so what is written is what was evaluated) and the
-    parameter set they make, None if the declared ranges or the target's constraints refuse it."""
-    values = {k.key: k.value(u) for k, u in zip(s.knobs, unit)}
+def _candidate(s: Session, unit: list[float] | None, values: dict | None = None) -> tuple[dict, EcuParams | None]:
+    """Knob values at a unit point (rounded to 4 digits, so what is written is what was evaluated), or the
+    given values, and the parameter set they make, None if the declared ranges or the target's
+    constraints refuse it."""
+    values = {k.key: k.value(u) for k, u in zip(s.knobs, unit)} if values is None else values
     try:
         params = paramset.apply(s.base, s.target.overrides(values))
     except UserError:
@@ -256,6 +265,7 @@ def _search(s: Session, evaluate) -> bool:
         cands = [_candidate(s, u) for u in batch]
         feasible = [(v, p, "search") for v, p in cands if p is not None]
         recs, ok = evaluate(feasible)
+        _save(s, False)  # a session killed outright still leaves what it evaluated for --resume
         if not ok:
             return False
         fit = iter(r["fitness"] for r in recs)
@@ -316,19 +326,25 @@ def variants(s: Session, best: dict) -> dict[str, EcuParams]:
 
 
 def _validate(s: Session, pool, best: dict) -> tuple[dict, bool]:
-    """Every variant on the tuning and validation sets, with traces for the overlays."""
+    """Every variant on the tuning set (from the search where it ran in this process) and the held-out set,
+    with traces for the overlays."""
     vs = variants(s, best)
     jobs, owner = [], []
     for name, params in vs.items():
-        js = _jobs(s, params, validation=True, trace=True)
-        jobs += js
-        owner += [name] * len(js)
+        known = _key(params) in s.cache and _key(params) in s.traces
+        for held_out in ((True,) if known else (False, True)):
+            js = _jobs(s, params, held_out)
+            jobs += js
+            owner += [(name, held_out)] * len(js)
     results, ok = run_all(pool, experiments.run, jobs)
     if not ok:
         return {}, False
-    out: dict[str, list[dict]] = {name: [] for name in vs}
-    for j, name in enumerate(owner):
-        out[name].append(results[j])
+    out: dict[str, list[dict]] = {}
+    for name, params in vs.items():
+        key = _key(params)
+        mine = {held_out: [results[j] for j, o in enumerate(owner) if o == (name, held_out)] for held_out in (False, True)}
+        tuning = mine[False] or [{**r, "trace": t} for r, t in zip(s.cache[key]["results"], s.traces[key])]
+        out[name] = tuning + mine[True]
     return out, True
 
 
@@ -342,7 +358,9 @@ def _doc(s: Session, complete: bool) -> dict:
 
 
 def _jsonable(d: dict) -> dict:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+    """Settings as JSON that ``from_mapping`` reads back: tuples as arrays, empty ones left to their default
+    (a file's array is never empty)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items() if v != ()}
 
 
 def _save(s: Session, complete: bool) -> None:
@@ -367,6 +385,8 @@ def _finish(s: Session, best: dict | None, validation: dict, complete: bool) -> 
         files.append(s.out / "calibrated.toml")
         summary.update(fitness_before=before["fitness"], fitness_after=best["fitness"], best_evaluation=best["n"],
                        changed=paramset.diff(s.user_base, after_params))
+        after_runs = validation.get("after", [])
+        summary["after_collisions"] = sum(bool(r.get("collision")) for r in after_runs)
         doc.update(best=best["n"], fitness_before=before["fitness"], fitness_after=best["fitness"],
                    validation=_strip_traces(validation))
         files += report.write(s, doc, best, validation)

@@ -52,13 +52,16 @@ class Knob:
     choices: tuple[Any, ...] = ()
 
     def value(self, u: float) -> Any:
-        """The parameter value at unit coordinate u in [0, 1]."""
+        """The parameter value at unit coordinate u in [0, 1], to 4 significant digits: calibrated.toml
+        then holds exactly what was evaluated, in digits a calibration engineer reads."""
         u = min(1.0, max(0.0, u))
         if self.choices:
             return self.choices[min(int(u * len(self.choices)), len(self.choices) - 1)]
         if self.log:
-            return math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
-        return self.lo + u * (self.hi - self.lo)
+            v = math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
+        else:
+            v = self.lo + u * (self.hi - self.lo)
+        return min(self.hi, max(self.lo, float(f"{v:.4g}")))
 
     def unit(self, value: Any) -> float:
         """The unit coordinate of a value (the centre of its cell for a choice)."""
@@ -82,8 +85,8 @@ def knob(key: str, lo: float | None = None, hi: float | None = None, log: bool =
     if lo is None or hi is None:
         raise UserError(f"'{key}' has no declared range to search in; give its bounds")
     if (d.lo is not None and lo < d.lo) or (d.hi is not None and hi > d.hi):
-        raise UserError(f"bounds [{lo:g}, {hi:g}] for '{key}' lie outside its declared range "
-                        f"[{d.lo:g}, {d.hi:g}] {d.unit}".rstrip())
+        unit = f" {d.unit}" if d.unit not in ("", "-") else ""
+        raise UserError(f"bounds [{lo:g}, {hi:g}] for '{key}' lie outside its declared range [{d.lo}, {d.hi}]{unit}")
     if not lo <= hi:
         raise UserError(f"bounds [{lo:g}, {hi:g}] for '{key}': the lower bound is above the upper")
     if log and lo <= 0.0:

@@ -5,8 +5,8 @@ target            knobs                                        optimiser        
 ================  ===========================================  =================  ==========================
 fuzzy-pid         throttle.k_fe, k_fec, k_fp, k_fi (+ the      particle swarm     w_tr rise + w_os overshoot
                   Ziegler-Nichols factors with --zn)                              + w_iae IAE, mean of steps
-buffer-zone       switching.buffer_mps2                        sweep, trade-off   actuator switches vs accel
-                                                                                  tracking rms
+buffer-zone       switching.buffer_mps2                        sweep, trade-off   throttle/brake alternations
+                                                                                  vs accel tracking rms
 t-safety          switching.t_safety                           sweep, trade-off   CCS/ACC switches vs gap
                                                                                   overshoot
 lqr               lqr.q_d_err, q_v_rel, q_a_f, r               coordinate descent J = w_d ms(d_err)
@@ -36,7 +36,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Generator
 
-from acc_ecu.params import AlqgParams, EcuParams
+from acc_ecu.params import G_MPS2, AlqgParams, EcuParams
 from calibration.session.descent import descend
 from calibration.session.pso import PsoSettings, pso
 from calibration.session.space import Knob, knob
@@ -81,7 +81,7 @@ class Settings:
     w_v_rel: float = param(1.0, 0.0, 1e4, "s^2/m^2", "objective weight on the relative speed's mean square")
     w_accel: float = param(1.0, 0.0, 1e4, "s^4/m^2", "objective weight on the acceleration's mean square")
     box: float = param(10.0, 1.0, 1000.0, "-", "each lqr weight is searched within [1/box, box] times its base")
-    lqr_budget: int = param(24, 1, 100_000, "-", "alqg: evaluations of phase 1 (the lqr descent)")
+    lqr_budget: int = param(20, 1, 100_000, "-", "alqg: evaluations of phase 1 (the lqr descent)")
 
 
 Optimiser = Generator[list[list[float]], list, object]
@@ -161,7 +161,7 @@ def costs(results: list[dict]) -> dict[str, float]:
     """The sweeps' costs over a scenario set (one result per scenario)."""
     n = len(results)
     track = [r["accel_tracking_rms_mps2"] for r in results if r["accel_tracking_rms_mps2"] is not None]
-    return {"actuator_switches": float(sum(r["actuator_switches"] for r in results)),
+    return {"actuator_alternations": float(sum(r["actuator_alternations"] for r in results)),
             "accel_tracking_rms_mps2": math.sqrt(sum(x * x for x in track) / len(track)) if track else PENALTY,
             "ccs_acc_switches": float(sum(r["ccs_acc_switches"] for r in results)),
             "gap_overshoot_m": sum(r["gap_overshoot_m"] for r in results) / n,
@@ -177,7 +177,7 @@ def _tradeoff_fitness(a: str, b: str) -> Callable[[Settings, list[dict]], float]
     return fitness
 
 
-TYPICAL = {"actuator_switches": 50.0, "accel_tracking_rms_mps2": 0.1, "ccs_acc_switches": 5.0, "gap_overshoot_m": 5.0}
+TYPICAL = {"actuator_alternations": 10.0, "accel_tracking_rms_mps2": 0.1, "ccs_acc_switches": 5.0, "gap_overshoot_m": 5.0}
 
 
 def _sweep(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
@@ -227,8 +227,13 @@ def sum_constraint(s: Settings, base: EcuParams, p: EcuParams) -> bool:
     return w.q_d_err + w.q_v_rel + w.q_a_f + w.r >= c - 1e-12
 
 
+def _values_key(knobs: list[Knob]) -> Callable[[tuple[float, ...]], tuple]:
+    """Two points are one candidate when their knobs' (rounded) values are equal."""
+    return lambda u: tuple(k.value(x) for k, x in zip(knobs, u))
+
+
 def _descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
-    x, _f = yield from descend(start, [len(k.choices) for k in knobs])
+    x, _f = yield from descend(start, [len(k.choices) for k in knobs], key=_values_key(knobs))
     return x
 
 
@@ -262,10 +267,14 @@ def _alqg_descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimis
     n1 = len(LQR_KEYS)
     choices = [len(k.choices) for k in knobs]
     rest = list(start[n1:])
-    x1, f1 = yield from _within(descend(start[:n1], choices[:n1]), s.lqr_budget, lambda u: list(u) + rest)
+    whole, seen = _values_key(knobs), set()
+    x1, f1 = yield from _within(descend(start[:n1], choices[:n1], key=lambda u: whole(tuple(u) + tuple(rest)),
+                                        seen=seen), s.lqr_budget, lambda u: list(u) + rest)
     if x1 is None:
         return None
-    x2, _f = yield from _within(descend(rest, choices[n1:], fitness_start=f1), math.inf, lambda u: list(x1) + list(u))
+    x2, _f = yield from _within(descend(rest, choices[n1:], fitness_start=f1, seen=seen,
+                                        key=lambda u: whole(tuple(x1) + tuple(u))),
+                                math.inf, lambda u: list(x1) + list(u))
     return list(x1) + list(x2 or rest)
 
 
@@ -298,16 +307,16 @@ def _lqr_start(base: EcuParams) -> EcuParams:
 
 TARGETS: dict[str, Target] = {t.name: t for t in (
     Target(name="fuzzy-pid", summary="throttle fuzzy-PID scaling factors by particle swarm on step responses",
-           default_budget=60, default_scenarios=(), default_validation=("cruise-50kph", "lead-sinusoidal-noisy"),
+           default_budget=100, default_scenarios=(), default_validation=("cruise-50kph", "lead-sinusoidal-noisy"),
            knobs=_fuzzy_knobs, fitness=step_fitness, optimiser=_pso, uses_steps=True,
            validation_steps=(StepSpec(speed_kph=45.0), StepSpec(speed_kph=75.0),
                              StepSpec(speed_kph=50.0, step_mps2=1.0))),
     Target(name="buffer-zone", summary="throttle/brake buffer zone h: actuator switches against accel tracking",
            default_budget=9, default_scenarios=("lead-sinusoidal-noisy", "stop-and-go-30kph", "approach-72kph-lead-50kph"),
            default_validation=("lead-brakes-to-stop-40kph", "cut-in-40kph-lead-30kph"),
-           knobs=lambda s, base: _with_bounds(s, [knob("switching.buffer_mps2")]),
-           fitness=_tradeoff_fitness("actuator_switches", "accel_tracking_rms_mps2"), optimiser=_sweep,
-           tradeoff=("actuator_switches", "accel_tracking_rms_mps2")),
+           knobs=lambda s, base: _with_bounds(s, [knob("switching.buffer_mps2", 0.0, 0.1 * G_MPS2)]),
+           fitness=_tradeoff_fitness("actuator_alternations", "accel_tracking_rms_mps2"), optimiser=_sweep,
+           tradeoff=("actuator_alternations", "accel_tracking_rms_mps2")),
     Target(name="t-safety", summary="CCS/ACC t_safety: mode switches against gap overshoot",
            default_budget=9, default_scenarios=("lead-sinusoidal-set-speed-77kph", "approach-72kph-lead-50kph",
                                                 "cut-out-40kph-to-50kph"),
@@ -316,13 +325,13 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
            fitness=_tradeoff_fitness("ccs_acc_switches", "gap_overshoot_m"), optimiser=_sweep,
            tradeoff=("ccs_acc_switches", "gap_overshoot_m")),
     Target(name="lqr", summary="LQR weights Q, R by coordinate descent on the following cost",
-           default_budget=24, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
+           default_budget=20, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
                                                  "lead-brakes-to-stop-40kph"),
            default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
            knobs=_lqr_knobs, fitness=following_cost, optimiser=_descent, feasible=sum_constraint,
            controller="lqr", prepare=_lqr_start),
     Target(name="alqg", summary="ALQG: the lqr descent, then the rule boxes and the Kalman filter",
-           default_budget=40, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
+           default_budget=32, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
                                                  "lead-brakes-to-stop-40kph"),
            default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
            knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent, overrides=alqg_overrides,
