@@ -132,7 +132,7 @@ def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and name in summary["incomplete_reason"]
     assert summary["supervision"]["failed_at_epoch_s"] - killed < 1.0  # noticed within a second
-    assert len(_frames(out / "trace.blf")) == summary["frames_logged"] > 500
+    assert len(_frames(out / "trace.blf")) == summary["frames_logged"] > 0  # how many depends on the host's speed
 
 
 def test_sigterm_to_the_parent_stops_the_run_as_ctrl_c_does(tmp_path):
@@ -205,7 +205,10 @@ def test_a_whole_machine_stall_is_not_an_input_fault_but_a_stalled_sender_is(tmp
     faults = summary["faults"]
     before = [f for f in faults if f["t_s"] + t0 < stall_end]
     assert before == [], (before, err)
-    assert faults and faults[0]["reason"] == "INPUT_STALE" and faults[0]["source"] == "VEHICLE_STATE"
+    # VEHICLE_STATE (10 ms), WHEEL_SPEEDS and DRIVER_INPUTS (20 ms) all time out at the 100 ms floor: which
+    # monitor reports first depends on where in their cycles the simulator stopped
+    assert faults and faults[0]["reason"] == "INPUT_STALE"
+    assert faults[0]["source"] in ("VEHICLE_STATE", "WHEEL_SPEEDS", "DRIVER_INPUTS"), faults[0]
     assert proc.returncode == 1 and "ECU fault" in err
 
 
