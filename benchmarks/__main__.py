@@ -4,6 +4,8 @@
   sinusoidal lead, with noise), every frame through the full codec.
 - ECU step, per upper controller: the controller's step, the stack's pure step,
   and the whole ECU tick (decode, supervise, step, encode), p50/p99 over a run.
+- Calibration sessions (:mod:`benchmarks.calibrate`): one default session of each target,
+  wall time and evaluations per second (``--quick``: skipped).
 - Real time (:mod:`benchmarks.realtime`): 20 runs of the default scenario on an
   idle machine and 10 with a CPU-bound process on the other core (``--quick``:
   2 and 1), a stall detector beside them: faults per run with their causes,
@@ -25,6 +27,7 @@ import numpy as np
 from acc_ecu.node import EcuNode
 from acc_ecu.params import EcuParams
 from acc_ecu.upper import REGISTRY
+from benchmarks import calibrate
 from benchmarks.realtime import campaign
 from calibration.sil import lockstep, run_sil
 from dbc import Network
@@ -105,6 +108,7 @@ def main(argv: list[str]) -> None:
     results = {
         "sil": sil_speed(network, 20.0 if quick else 60.0, 1 if quick else 3),
         **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in REGISTRY},
+        **({} if quick else {"calibrate": calibrate.main([])}),
         "realtime": realtime(quick),
     }
     for name, r in results.items():

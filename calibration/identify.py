@@ -307,6 +307,8 @@ def run_relay(sim: SimNode, network: Network, params: EcuParams | None = None, r
     speed_mps = sim.scenario.ego.initial_speed_mps
     node = RelayNode(network, params, speed_mps, relay_pct, tick_s)
     lockstep(node, sim, tick_s, 0.0)  # the ECU's own SIL loop; its frames and timings are not needed here
+    if not sim.finished:  # lockstep stops at Ctrl-C and returns; a cut-short record identifies nothing
+        raise KeyboardInterrupt
     t, a_f, u = np.asarray(node.t_s), np.asarray(node.a_f_log), np.asarray(node.u_log)
     settle = (t >= SETTLE_S - 2.0) & (t < SETTLE_S - 1e-9)
     trend = np.polyval(np.polyfit(t[settle], a_f[settle], 1), t[settle])

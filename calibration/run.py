@@ -104,7 +104,7 @@ def execute(req: RunRequest) -> RunResult:
         interrupted = None if data.complete else "SIGINT"
     else:
         run = launch.RealtimeRun(launch.RealtimeConfig(
-            bus=req.bus, scenario=_scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
+            bus=req.bus, scenario=scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
             duration_s=sc.duration_s, params_path=req.params_path, controller=req.controller, vehicle=req.vehicle,
             no_noise=req.no_noise, dbc_path=req.dbc_path), network)
         try:
@@ -120,7 +120,7 @@ def execute(req: RunRequest) -> RunResult:
     return _finish(req, sc, params.controller, network, data, out, interrupted)
 
 
-def _scenario_arg(name: str) -> str:
+def scenario_arg(name: str) -> str:
     return name if name in scenarios.builtin_names() else str(Path(name).resolve())
 
 

@@ -113,13 +113,16 @@ def lockstep(ecu: EcuNode, sim: SimNode, tick_s: float, epoch: float, bus: BusMo
 
 def run_sil(sc: Scenario, params: EcuParams, vehicle: VehicleParams, tick_s: float = 0.01,
             network: Network | None = None, bitrate: int = DEFAULT_BITRATE,
-            injector: Injector | None = None) -> RunData:
-    """Run the scenario to its end as fast as the CPU allows (or until Ctrl-C: then ``complete`` is False)."""
+            injector: Injector | None = None, epoch: float | None = None) -> RunData:
+    """Run the scenario to its end as fast as the CPU allows (or until Ctrl-C: then ``complete`` is False).
+
+    Frames are stamped ``epoch`` (default: now) plus simulated time; a fixed epoch makes the KPIs
+    independent of when the run happened, to the last bit (frame time minus epoch is then exact)."""
     network = network or Network.load()
     ecu = EcuNode(network, params, tick_s)
     sim = SimNode(network, sc, vehicle)
     bus: BusModel = BusModel(bitrate)
-    epoch = time.time()
+    epoch = time.time() if epoch is None else epoch
     sim.recorder.t0_epoch = epoch
     wall0 = time.perf_counter()
     frames, compute = lockstep(ecu, sim, tick_s, epoch, bus, injector)

@@ -42,12 +42,13 @@ def short(tmp_path: Path, name: str, duration_s: float) -> str:
     return str(path)
 
 
-def _drive(gen, f):
-    """Run an ask/tell optimiser on a plain function; every point it asked for, in order."""
+def _drive(gen, f, batches: int = 10_000):
+    """Run an ask/tell optimiser on a plain function for at most ``batches`` batches; every point it asked
+    for, in order."""
     asked = []
     try:
         batch = next(gen)
-        while True:
+        for _ in range(batches):
             asked += [tuple(p) for p in batch]
             batch = gen.send([f(p) for p in batch])
     except StopIteration:
@@ -62,9 +63,9 @@ def sphere(p):
 
 
 def test_pso_is_deterministic_per_seed_and_closes_in_on_the_minimum():
-    a = _drive(pso.pso(3, 25, seed=7), sphere)
-    b = _drive(pso.pso(3, 25, seed=7), sphere)
-    c = _drive(pso.pso(3, 25, seed=8), sphere)
+    a = _drive(pso.pso(3, 25, seed=7), sphere, 25)
+    b = _drive(pso.pso(3, 25, seed=7), sphere, 25)
+    c = _drive(pso.pso(3, 25, seed=8), sphere, 25)
     assert a == b and a != c
     assert all(0.0 <= x <= 1.0 for p in a for x in p)
     first, last = min(map(sphere, a[:10])), min(map(sphere, a))
@@ -74,7 +75,7 @@ def test_pso_is_deterministic_per_seed_and_closes_in_on_the_minimum():
 def test_pso_inertia_decreases_from_start_to_end():
     """With no pull (c1 = c2 = 0) the speed only decays by the inertia weight: |v_k| / |v_k-1| = w_k."""
     st = pso.PsoSettings(particles=1, cognitive=0.0, social=0.0, max_speed=1e-3)
-    xs = [p[0] for p in _drive(pso.pso(1, 6, seed=3, settings=st, start=[0.5]), sphere)]
+    xs = [p[0] for p in _drive(pso.pso(1, 6, seed=3, settings=st, start=[0.5]), sphere, 6)]
     steps = [b - a for a, b in zip(xs, xs[1:])]
     ratios = [b / a for a, b in zip(steps, steps[1:])]
     assert ratios == pytest.approx([0.8, 0.7, 0.6, 0.5], abs=1e-9)  # w: 0.9 -> 0.4 over the 6 iterations
@@ -95,6 +96,15 @@ def test_descent_finds_the_box_minimum_never_asks_twice_and_skips_infeasible_poi
 def test_descent_tries_every_other_value_of_a_choice_axis():
     asked = _drive(descent.descend([0.5, 0.25], [0, 2]), lambda p: p[0] + (0.0 if p[1] > 0.5 else 1.0))
     assert any(p[1] == 0.75 for p in asked)
+
+
+def test_a_budget_counts_feasible_evaluations_only_and_a_cut_batch_still_feeds_the_swarm():
+    """A swarm of 4 with a budget of 6 and a third of the space infeasible: the last batch is cut, the
+    swarm gets None for what was not evaluated, and exactly 6 feasible points are evaluated."""
+    from calibration.session.budget import budgeted
+    asked = _drive(budgeted(pso.pso(2, 2, seed=1, settings=pso.PsoSettings(particles=4)), 6),
+                   lambda p: None if p[0] > 0.66 else sphere(p))
+    assert sum(p[0] <= 0.66 for p in asked) == 6
 
 
 def test_the_pick_is_the_knee_of_the_pareto_front_or_the_weighted_best():
@@ -189,9 +199,12 @@ def _refused(r, *needles):
     (["t-safety", "--bounds", "switching.t_safetx=1.0:1.5"], ["not a knob of 't-safety'"]),
     (["t-safety", "--bounds", "switching.t_safety=1.5"], ["expected KEY=LO:HI"]),
     (["lqr", "--scenario", "no-such-scenario"], ["unknown scenario 'no-such-scenario'"]),
-    (["lqr", "--w-d-err", "-1"], ["w_d_err", "out of range"]),
+    (["lqr", "--w-d-err", "-1"], ["'--w-d-err' = -1.0 is out of range"]),
+    (["lqr", "--bounds", "lqr.r=0.1:1"], ["breaks the target's constraints", "sum constraint"]),
+    (["alqg", "--bounds", "alqg.estimator=0:1"], ["a choice among False, True"]),
+    (["alqg", "--bounds", "alqg.strength.lower=0:3"], ["within [0, 1.5]"]),
     (["alqg", "--budget", "5", "--lqr-budget", "8"], ["--lqr-budget 8 is above --budget 5"]),
-    (["fuzzy-pid", "--speed-kph", "500"], ["speeds_kph[0]", "out of range"]),
+    (["fuzzy-pid", "--speed-kph", "500"], ["'--speed-kph[0]' = 500.0 is out of range"]),
 ])
 def test_bad_session_input_is_one_error_line_and_writes_nothing(tmp_path, args, needles):
     out = tmp_path / "session"

@@ -274,13 +274,17 @@ def table3_names() -> list[str]:
     return [n for n in builtin_names() if not n.startswith(("lead-sinusoidal", "approach-"))]
 
 
-def load(name_or_path: str | os.PathLike) -> Scenario:
-    """A built-in scenario by name, or any TOML file by path."""
+def path_of(name_or_path: str | os.PathLike) -> Path:
+    """The file of a built-in scenario by name, or the path given."""
     s = str(name_or_path)
     if s in builtin_names():
-        path = Path(str(_builtin_dir() / f"{s}.toml"))
-    elif s.endswith(".toml") or os.sep in s or Path(s).exists():
-        path = Path(s)
-    else:
-        raise UserError(f"unknown scenario '{s}'; run 'acc-hil scenarios' to list the built-ins, or give a .toml path")
+        return Path(str(_builtin_dir() / f"{s}.toml"))
+    if s.endswith(".toml") or os.sep in s or Path(s).exists():
+        return Path(s)
+    raise UserError(f"unknown scenario '{s}'; run 'acc-hil scenarios' to list the built-ins, or give a .toml path")
+
+
+def load(name_or_path: str | os.PathLike) -> Scenario:
+    """A built-in scenario by name, or any TOML file by path."""
+    path = path_of(name_or_path)
     return parse(read_toml(path), str(path))

@@ -9,7 +9,9 @@ from pathlib import Path
 import click
 
 from acc_ecu.tick import tick_option
-from calibration.session import runner
+from calibration.executor import executor
+from calibration.run import default_out_dir, scenario_arg
+from calibration.session import experiments, runner
 from calibration.session.targets import TARGETS, Settings
 from hilbase import params as hparams
 from hilbase.cli import user_errors
@@ -61,11 +63,21 @@ def session_options(default_budget: int, default_scenarios: tuple[str, ...], def
     return wrap
 
 
+OPTION_OF = {"speeds_kph": "speed-kph", "scenarios": "scenario", "box_factor": "box", "tick_s": "tick-ms"}
+
+
 def _settings(target: str, **values) -> Settings:
-    """Settings through the same schema as every file, so an out-of-range option is one clear line."""
-    data = {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items()}
-    data = {k: v for k, v in data.items() if v != []}
-    return hparams.from_mapping(Settings, {"target": target, **data}, "--")
+    """Settings through the same schema as every file, so an out-of-range option is one clear line naming
+    the option as typed."""
+    data = Settings(target=target).mapping() | {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()
+                                                   if v != ()}
+    try:
+        return hparams.from_mapping(Settings, data)
+    except UserError as e:
+        msg = str(e)
+        for name in Settings.__dataclass_fields__:
+            msg = msg.replace(f"'{name}", f"'--{OPTION_OF.get(name, name.replace('_', '-'))}")
+        raise UserError(msg) from None
 
 
 def _run(ctx: click.Context, target: str, params_path, out_dir, workers, resume_dir, as_json, **values) -> int:
@@ -82,24 +94,28 @@ def _run(ctx: click.Context, target: str, params_path, out_dir, workers, resume_
     else:
         if values.get("budget", 1) < 1:
             raise UserError(f"--budget {values['budget']}: a session needs at least one evaluation")
+        for key in ("scenarios", "validation"):  # a file by its absolute path, so --resume works from anywhere
+            values[key] = tuple(scenario_arg(n) if Path(n).is_file() else n for n in values.get(key, ()))
         settings = _settings(target, **values)
-        from calibration.run import default_out_dir
-        s = runner.new_session(settings, params_path, out_dir or default_out_dir(f"calibrate-{target}"))
+        try:
+            s = runner.new_session(settings, params_path, out_dir or default_out_dir(f"calibrate-{target}"))
+        except KeyboardInterrupt:
+            click.echo("interrupted while identifying K_u and T_u; nothing written", err=True)
+            return EXIT_INTERRUPTED
     bar = tqdm(total=s.settings.budget, unit="eval", desc=f"calibrate {target}", file=sys.stderr, disable=None,
                bar_format="{l_bar}{bar}| {n:.1f}/{total} [{elapsed}<{remaining}{postfix}]")
     progress = runner.Progress(advance=bar.update, best=lambda f: bar.set_postfix_str(f"best {f:.4g}"),
-                               phase=lambda name, n: bar.set_description(f"{target}: {name}"))
+                               phase=lambda name: bar.set_description(f"{target}: {name}"))
     try:
-        outcome = runner.run(s, workers, progress)
+        with executor(workers, experiments.init_worker, (None,)) as pool:
+            outcome = runner.run(s, pool, progress)
     finally:
         bar.close()
     summary = outcome.summary
-    if as_json:
-        click.echo(json.dumps(summary, indent=2))
-    else:
-        click.echo(_human(summary))
+    click.echo(json.dumps(summary, indent=2) if as_json else _human(summary))
     if not outcome.complete:
-        click.echo(f"interrupted after {summary['evaluations']} of {summary['budget']} evaluations; best so far in "
+        kept = "best so far" if "fitness_after" in summary else "nothing evaluated yet; session.json"
+        click.echo(f"interrupted after {summary['evaluations']} of {summary['budget']} evaluations; {kept} in "
                    f"{s.out}; continue with: acc-hil calibrate {target} --resume {s.out}", err=True)
         return EXIT_INTERRUPTED
     if summary.get("after_collisions"):
@@ -116,8 +132,7 @@ def _human(summary: dict) -> str:
         lines.append(f"  fitness {summary['fitness_before']:.5g} -> {summary['fitness_after']:.5g} "
                      f"(evaluation {summary['best_evaluation']})")
         for c in summary["changed"]:
-            if c["key"] != "source":
-                lines.append(f"  {c['key']}: {c['a']!r} -> {c['b']!r} {c['unit']}".rstrip())
+            lines.append(f"  {c['key']}: {c['a']!r} -> {c['b']!r} {c['unit']}".rstrip())
     lines.append(f"  session folder {summary['out_dir']}: " + ", ".join(Path(f).name for f in summary["files"]))
     return "\n".join(lines)
 
@@ -140,7 +155,9 @@ _WEIGHT = click.option("--weight", type=float, default=0.5, show_default=True,
 _OBJ = [click.option("--w-d-err", type=float, default=1.0, show_default=True, help="Weight on ms(d_err), 1/m^2."),
         click.option("--w-v-rel", type=float, default=1.0, show_default=True, help="Weight on ms(v_rel), s^2/m^2."),
         click.option("--w-accel", type=float, default=1.0, show_default=True, help="Weight on ms(a), s^4/m^2."),
-        click.option("--box", type=float, default=10.0, show_default=True,
+        click.option("--w-jerk", type=float, default=0.0, show_default=True,
+                     help="Weight on ms(jerk), s^6/m^2 (0: the report's cost, which has no jerk term)."),
+        click.option("--box", "box_factor", type=float, default=10.0, show_default=True,
                      help="Search each lqr weight within [1/box, box] times its base value.")]
 
 _command("fuzzy-pid", [

@@ -16,15 +16,17 @@ from __future__ import annotations
 from typing import Callable, Generator, Hashable, Sequence
 
 Point = tuple[float, ...]
+DESCENT_STEP, DESCENT_MIN_STEP = 0.25, 1 / 64  # of the unit interval: a factor of 10^0.5 on a 100x log box
 
 
-def descend(start: Sequence[float], choices: Sequence[int], step: float = 0.25, min_step: float = 1 / 64,
+def descend(start: Sequence[float], choices: Sequence[int], step: float = DESCENT_STEP,
+            min_step: float = DESCENT_MIN_STEP,
             fitness_start: float | None = None, key: Callable[[Point], Hashable] = lambda x: x,
-            seen: set | None = None) -> Generator[list[list[float]], list[float | None], tuple[Point, float]]:
+            seen: set | None = None) -> Generator[list[list[float]], list[float | None], None]:
     """From ``start`` (evaluated first unless ``fitness_start`` is given); ``choices[i]`` > 0: axis i is a
     choice among that many values (unit cell centres), else continuous. ``key`` says when two points are the
     same candidate (the caller rounds values, so nearby points can be), ``seen`` the keys already evaluated
-    (shared between descents over parts of one space). Returns the best point and fitness."""
+    (shared between descents over parts of one space)."""
     x: Point = tuple(float(u) for u in start)
     seen = set() if seen is None else seen
     seen.add(key(x))
@@ -51,7 +53,6 @@ def descend(start: Sequence[float], choices: Sequence[int], step: float = 0.25, 
                     x, f, moved = best, best_f, True
         if not moved:
             step /= 2.0
-    return x, f
 
 
 def _neighbours(x: Point, axis: int, step: float, n_choices: int) -> list[Point]:

@@ -71,13 +71,12 @@ def _mean_square(x: np.ndarray) -> float | None:
 def scenario_metrics(job: Job, network: Network) -> dict:
     """The run's summary KPIs plus what the objectives need.
 
-    ms_*: mean squares of distance error, relative speed and acceleration while following
+    ms_*: mean squares of distance error, relative speed, acceleration and jerk while following
     (None if the car never followed); accel_tracking_rms_mps2: the ECU's demand against the
-    car's true acceleration while engaged; gap_overshoot_m: how far the gap opened beyond the
-    desired gap while following.
+    car's true acceleration while engaged; gap_overshoot_m: see :func:`gap_overshoot_m`.
     """
     sc = job.scenario
-    data = run_sil(sc, job.params, job.vehicle, job.tick_s, network)
+    data = run_sil(sc, job.params, job.vehicle, job.tick_s, network, epoch=0.0)
     ser = ecu_series(data.frames, network, data.truth_meta["t0_epoch"])
     s = summarize(sc.name, job.params.controller, data.truth, data.truth_meta, ser, len(data.frames), data.tick)
     truth = data.truth
@@ -96,9 +95,10 @@ def scenario_metrics(job: Job, network: Network) -> dict:
         "final_speed_mps")},
         "ms_d_err_m2": _mean_square(d_err[following]), "ms_v_rel_m2ps2": _mean_square(v_rel[following]),
         "ms_accel_m2ps4": _mean_square(a[following]),
+        "ms_jerk_m2ps6": _mean_square((np.diff(a) / np.diff(t))[following[1:] & following[:-1]]) if t.size > 1 else None,
         "accel_tracking_rms_mps2": float(np.sqrt(np.mean(track * track))) if track.size else None,
         "ccs_acc_switches": ccs_acc_switches(status),
-        "gap_overshoot_m": float(max(0.0, np.max(d_err[following]))) if following.any() else 0.0}
+        "gap_overshoot_m": gap_overshoot_m(d_err)}
     if job.trace:
         k = slice(0, t.size, TRACE_EVERY)
         gap = np.where(np.isfinite(truth["gap_m"]), truth["gap_m"], np.nan)
@@ -108,6 +108,22 @@ def scenario_metrics(job: Job, network: Network) -> dict:
                         "lead_speed_mps": _json_floats(truth["lead_speed_mps"][k]),
                         "accel_mps2": a[k].tolist(), "accel_request_mps2": a_req[k].tolist()}
     return out
+
+
+def gap_overshoot_m(d_err_m: np.ndarray) -> float:
+    """How far the gap opened beyond the desired gap while following, once the car had reached the desired
+    gap (d_err <= 0) in that stretch of following: an approach from far is not an overshoot, the gap
+    growing past d_des again before speed control takes over is (the excursion t_safety allows)."""
+    worst = 0.0
+    reached = False
+    for e in d_err_m:
+        if not np.isfinite(e):
+            reached = False  # not following: a new stretch begins
+        elif reached:
+            worst = max(worst, float(e))
+        elif e <= 0.0:
+            reached = True
+    return worst
 
 
 def _json_floats(x: np.ndarray) -> list[float | None]:

@@ -31,8 +31,10 @@ class PsoSettings:
 
 
 def pso(dim: int, iterations: int, seed: int, settings: PsoSettings = PsoSettings(),
-        start: Sequence[float] | None = None) -> Generator[list[list[float]], list[float], None]:
-    """Positions of the swarm per iteration; the first particle starts at ``start`` (the base set) if given."""
+        start: Sequence[float] | None = None) -> Generator[list[list[float]], list[float | None], None]:
+    """Positions of the swarm per iteration, until the caller stops it; the first particle starts at ``start``
+    (the base set) if given. The inertia weight falls linearly over ``iterations`` (the budget's worth), then
+    stays at its end value. A fitness of None (infeasible) is taken as infinitely bad."""
     rng = np.random.default_rng(seed)
     n, vmax = settings.particles, settings.max_speed
     x = rng.uniform(0.0, 1.0, (n, dim))
@@ -40,15 +42,17 @@ def pso(dim: int, iterations: int, seed: int, settings: PsoSettings = PsoSetting
         x[0] = np.clip(start, 0.0, 1.0)
     v = rng.uniform(-vmax, vmax, (n, dim))
     p_best, p_fit = x.copy(), np.full(n, np.inf)
-    for it in range(iterations):
-        fit = np.asarray((yield x.tolist()), dtype=float)
+    it = 0
+    while True:
+        fit = np.array([np.inf if f is None else f for f in (yield x.tolist())], dtype=float)
         better = fit < p_fit
         p_best[better], p_fit[better] = x[better], fit[better]
         g_best = p_best[int(np.argmin(p_fit))]
-        w = settings.inertia_start - (settings.inertia_start - settings.inertia_end) * it / max(iterations - 1, 1)
+        w = settings.inertia_start - (settings.inertia_start - settings.inertia_end) * min(1.0, it / max(iterations - 1, 1))
         r1, r2 = rng.uniform(size=(n, dim)), rng.uniform(size=(n, dim))
         v = np.clip(w * v + settings.cognitive * r1 * (p_best - x) + settings.social * r2 * (g_best - x), -vmax, vmax)
         x = x + v
-        out = (x < 0.0) | (x > 1.0)  # reflect off the bounds, and stop along that axis
+        out = (x < 0.0) | (x > 1.0)  # clipped at the bounds, and stopped along that axis
         x = np.clip(x, 0.0, 1.0)
         v[out] = 0.0
+        it += 1

@@ -10,8 +10,8 @@ import math
 from pathlib import Path
 
 from calibration.report import plt
-from calibration.session.targets import costs
-from calibration import paramset
+from calibration.session.targets import PENALTY, costs
+from hilbase.usage import write_text
 
 STEP_COLUMNS = (("rise_s", "rise 10-90 % s", "{:.3f}"), ("overshoot", "overshoot %", "{:.1%}"),
                 ("iae_mps", "IAE m/s", "{:.3f}"))
@@ -43,7 +43,7 @@ def convergence(path: Path, records: list[dict], title: str) -> None:
     ax.step(xs, best, where="post", label="best so far")
     if base is not None:
         ax.axhline(base["fitness"], color="grey", ls=":", label="before (base)")
-    finite = [f for f in fits + ([base["fitness"]] if base else []) if f < 500]
+    finite = [f for f in fits + ([base["fitness"]] if base else []) if f < PENALTY / 2]  # penalised ones off-scale
     if finite:
         lo, hi = min(finite), max(finite)
         ax.set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.1 * (hi - lo + 1e-9))
@@ -128,14 +128,15 @@ def _cell(v, fmt: str) -> str:
     return fmt.format(v)
 
 
-def kpi_table(validation: dict[str, list[dict]], tuned: set[str]) -> str:
-    """Rows per experiment and variant; tuning rows marked, the rest held out."""
+def kpi_table(validation: dict[str, list[dict]], n_tuning: int) -> str:
+    """Rows per experiment and variant; the first ``n_tuning`` experiments are the tuning ones, the rest held
+    out."""
     names = list(validation)
     first = validation[names[0]]
     out = []
     for k, r0 in enumerate(first):
         cols = STEP_COLUMNS if "rise_s" in r0 else SCENARIO_COLUMNS
-        role = "tuning" if r0["label"] in tuned else "held out"
+        role = "tuning" if k < n_tuning else "held out"
         out.append(f"<h3>{html.escape(r0['label'])} <small>({role})</small></h3><table><tr><th></th>"
                    + "".join(f"<th>{h}</th>" for _, h, _ in cols) + "</tr>")
         for name in names:
@@ -151,27 +152,25 @@ def _img(path: Path) -> str:
     return f"<p><img alt='{html.escape(path.name)}' src='data:image/png;base64,{data}'></p>"
 
 
-def write(s, doc: dict, best: dict, validation: dict) -> list[Path]:
-    """The figures as PNG and report.html beside session.json."""
+def write(s, doc: dict, best: dict, changed: list[dict], validation: dict) -> list[Path]:
+    """The figures as PNG and report.html beside session.json (``s``: the runner's Session; ``changed``: the
+    parameters the calibrated set changes; ``validation``: {variant: [tuning runs..., held-out runs...]})."""
     out = s.out
     files = [out / "convergence.png"]
     convergence(files[0], s.records, f"acc-hil calibrate {s.target.name}")
     if s.target.tradeoff is not None and any(r["phase"] == "search" for r in s.records):
         files.append(out / "tradeoff.png")
         tradeoff(files[-1], s.records, s.knobs[0].key, *s.target.tradeoff, best["n"])
+    n_tuning = len(s.records[0]["results"]) if s.records else 0
     if validation:
         first = next(iter(validation.values()))
         for k, r0 in enumerate(first):
             traces = {name: rs[k]["trace"] for name, rs in validation.items() if "trace" in rs[k]}
-            if traces:
-                files.append(out / f"overlay_{_slug(r0['label'])}.png")
-                overlay(files[-1], r0["label"], traces)
-    tuned = set(s.settings.scenarios) | {r["label"] for r in (s.records[0]["results"] if s.records else [])}
-    changed = paramset.diff(s.user_base, paramset.apply(s.base, s.target.overrides(best["values"]))
-                            if best["phase"] != "base" else s.before)
+            role = "tuning" if k < n_tuning else "held-out"
+            files.append(out / f"overlay_{role}_{_slug(r0['label'])}.png")
+            overlay(files[-1], f"{r0['label']} ({role})", traces)
     rows = "".join(f"<tr><td>{html.escape(c['key'])}</td><td>{c['a']!r}</td><td>{c['b']!r}</td>"
-                   f"<td>{html.escape(c['unit'])}</td><td>[{c['lo']}, {c['hi']}]</td></tr>" for c in changed
-                   if c["key"] not in ("source",))
+                   f"<td>{html.escape(c['unit'])}</td><td>[{c['lo']}, {c['hi']}]</td></tr>" for c in changed)
     st = dataclasses.asdict(s.settings)
     state = "complete" if doc["complete"] else "INTERRUPTED: best so far"
     ident = doc.get("identification")
@@ -192,10 +191,10 @@ margin-bottom:1em}}td,th{{border:1px solid #ccc;padding:3px 6px;text-align:left}
 <h2>Convergence</h2>{_img(files[0])}
 {('<h2>Trade-off</h2>' + _img(out / 'tradeoff.png')) if (out / 'tradeoff.png') in files else ''}
 <h2>Before / after</h2>
-{kpi_table(validation, tuned) if validation else '<p>no before/after runs (interrupted)</p>'}
+{kpi_table(validation, n_tuning) if validation else '<p>no before/after runs (interrupted)</p>'}
 {''.join(_img(f) for f in files if f.name.startswith('overlay_'))}
 </body></html>
 """
     files.append(out / "report.html")
-    files[-1].write_text(page)
+    write_text(files[-1], page)
     return files

@@ -1,33 +1,39 @@
 """Running a session: the base evaluated as "before", the optimiser's batches through the pool within the
-budget, Ctrl-C, resume, the before/after runs on tuning and validation scenarios, the session folder.
+budget, Ctrl-C, resume, the before/after runs on tuning and held-out scenarios, the session folder.
 
-Determinism: a candidate's evaluation depends only on its parameter set (SIL and its sensor
-noise are seeded by the scenario), the optimisers are seeded, and results are reduced in
-submission order, so the session is the same for any ``--workers``. Resume: session.json holds
-every evaluation; a resumed session runs the optimiser again from the start and takes each
-candidate it has already evaluated from there instead of from SIL, so it proposes the same
-candidates, reaches the same state, and continues where the interrupted one stopped.
+Determinism: a candidate's evaluation depends only on its parameter set (SIL runs on a fixed
+epoch, its sensor noise is seeded by the scenario), the optimisers are seeded, and results are
+reduced in submission order, so the session is the same for any pool and any number of workers.
+Resume: session.json holds every evaluation; a resumed session runs the optimiser again from
+the start and takes each candidate it has already evaluated from there instead of from SIL, so
+it proposes the same candidates, reaches the same state, and continues where the interrupted one
+stopped. It refuses to resume when a scenario file has changed since, and records the code
+revision of every resumption.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import hashlib
 import json
 import subprocess
 import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from acc_ecu.params import EcuParams, load_params
 from calibration import identify as throttle_id
 from calibration import paramset
-from calibration.executor import executor, run_all
+from calibration.executor import run_all
 from calibration.session import experiments
+from calibration.session.budget import budgeted
 from calibration.session.experiments import Job
 from calibration.session.space import Knob
-from calibration.session.targets import LQR_KEYS, Settings, Target, step_specs, target
+from calibration.session.targets import (LQR_KEYS, Settings, Target, optimiser_settings, step_specs, sweep_pick,
+                                         target, validation_steps)
 from hilbase import params as hparams
 from hilbase.errors import UserError
 from hilbase.usage import write_json, write_text
@@ -49,23 +55,40 @@ class Session:
     knobs: list[Knob]
     out: Path
     identification: dict | None = None
+    revision: str | None = None     # the code's, when the session started
+    started: str = field(default_factory=lambda: time.strftime("%Y-%m-%d %H:%M:%S"))
+    resumed: list[dict] = field(default_factory=list)
     records: list[dict] = field(default_factory=list)
     cache: dict[str, dict] = field(default_factory=dict)  # parameter set -> its fitness and results
     traces: dict[str, list[dict]] = field(default_factory=dict)  # parameter set -> its runs' traces (this process)
-    started: float = field(default_factory=time.time)
 
     @property
     def before(self) -> EcuParams:
         c = self.target.controller
         return self.user_base if c is None else dataclasses.replace(self.user_base, controller=c)
 
+    @property
+    def start_values(self) -> dict[str, Any]:
+        """The knobs' values in the start set, exactly (not rounded as proposals are)."""
+        return {k.key: _start_value(self.base, k) for k in self.knobs}
+
+    @property
+    def start_unit(self) -> list[float]:
+        return [k.unit(v) for k, v in zip(self.knobs, self.start_values.values())]
+
 
 @dataclass(frozen=True, kw_only=True)
 class Outcome:
     complete: bool
-    best: dict
-    files: list[Path]
     summary: dict
+
+
+class Progress:
+    """What the runner reports as it goes (the CLI puts it on a tqdm bar)."""
+
+    def __init__(self, advance: Callable[[float], None] = lambda n: None,
+                 best: Callable[[float], None] = lambda f: None, phase: Callable[[str], None] = lambda p: None):
+        self.advance, self.best, self.phase = advance, best, phase
 
 
 def git_revision() -> str | None:
@@ -101,7 +124,6 @@ def new_session(settings: Settings, params_path: str | None, out: Path) -> Sessi
     user_base = load_params(params_path)
     _check_inputs(settings, tg)
     base = tg.prepare(user_base)
-    tg.knobs(settings, base)  # its bounds checked before anything runs
     ident = None
     if tg.uses_steps and settings.identify:
         vehicle = load_vehicle(settings.vehicle or None)
@@ -110,8 +132,16 @@ def new_session(settings: Settings, params_path: str | None, out: Path) -> Sessi
         base = paramset.apply(base, {f"throttle.{k}": v for k, v in values.items()})
         ident = {"speed_kph": ident_r.speed_kph, **values, "cycles": ident_r.cycles,
                  "amplitude_mps2": ident_r.amplitude_mps2}
+    s = Session(settings, tg, user_base, base, tg.knobs(settings, base), out, ident, git_revision())
+    if _candidate(s, s.start_unit)[1] is None:
+        raise UserError(f"the search's start ({_fmt_values(s.start_values)}) breaks the target's constraints "
+                        f"(for lqr/alqg: the sum constraint, eq. 32); widen --bounds to include the base's values")
     check_out_dir(out)
-    return Session(settings, tg, user_base, base, tg.knobs(settings, base), out, ident)
+    return s
+
+
+def _fmt_values(values: dict) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in values.items())
 
 
 def _check_inputs(s: Settings, tg: Target) -> None:
@@ -125,6 +155,11 @@ def _check_inputs(s: Settings, tg: Target) -> None:
     load_vehicle(s.vehicle or None)
     if tg.name == "alqg" and s.lqr_budget > s.budget:
         raise UserError(f"--lqr-budget {s.lqr_budget} is above --budget {s.budget}; phase 1 is part of the budget")
+
+
+def _fingerprints(s: Settings) -> dict[str, str]:
+    """sha256 of every scenario file the session reads: a resumed session must see the same ones."""
+    return {n: hashlib.sha256(scenarios.path_of(n).read_bytes()).hexdigest() for n in s.scenarios + s.validation}
 
 
 def resume_session(folder: Path) -> Session:
@@ -142,16 +177,22 @@ def resume_session(folder: Path) -> Session:
         settings = hparams.from_mapping(Settings, doc["settings"], "settings.")
         user_base = hparams.from_mapping(EcuParams, tomllib.loads(doc["base_params_toml"]))
         base = hparams.from_mapping(EcuParams, tomllib.loads(doc["start_params_toml"]))
-    except (KeyError, TypeError, tomllib.TOMLDecodeError) as e:
+        tg = target(settings.target)
+        s = Session(settings, tg, user_base, base, tg.knobs(settings, base), folder, doc.get("identification"),
+                    doc.get("git_revision"), doc.get("started", ""), doc.get("resumed", []))
+        changed = [n for n, h in _fingerprints(settings).items() if doc["scenario_sha256"].get(n) != h]
+        if changed:
+            raise UserError(f"scenario '{changed[0]}' has changed since the session started; a resumed session "
+                            f"would not reach the same result, so start a new one")
+        for r in doc["evaluations"]:
+            params = s.before if r["phase"] == "base" else _candidate(s, None, r["values"])[1]
+            if params is not None:
+                s.cache[_key(params)] = {"fitness": r["fitness"], "results": r["results"]}
+    except (KeyError, TypeError, AttributeError, tomllib.TOMLDecodeError) as e:
         raise UserError(f"{path}: damaged session file ({e!r})") from None
     except UserError as e:
         raise UserError(f"{path}: {e}") from None
-    tg = target(settings.target)
-    s = Session(settings, tg, user_base, base, tg.knobs(settings, base), folder, doc.get("identification"))
-    for r in doc.get("evaluations", []):
-        params = s.before if r["phase"] == "base" else _candidate(s, None, r["values"])[1]
-        if params is not None:
-            s.cache[_key(params)] = r
+    s.resumed.append({"at": time.strftime("%Y-%m-%d %H:%M:%S"), "git_revision": git_revision()})
     return s
 
 
@@ -160,21 +201,13 @@ def _key(params: EcuParams) -> str:
     return hparams.to_toml(params)
 
 
-class Progress:
-    """What the runner reports as it goes (the CLI puts it on a tqdm bar)."""
-
-    def __init__(self, advance: Callable[[float], None] = lambda n: None,
-                 best: Callable[[float], None] = lambda f: None, phase: Callable[[str, int], None] = lambda p, n: None):
-        self.advance, self.best, self.phase = advance, best, phase
-
-
 def _jobs(s: Session, params: EcuParams, held_out: bool = False) -> list[Job]:
     """The tuning experiments of a candidate, or with ``held_out`` the validation ones; traced for the
     overlays (a trace is kept in memory only, never in session.json)."""
     st, tg = s.settings, s.target
     vehicle = load_vehicle(st.vehicle or None)
     if held_out:
-        steps, names = tg.validation_steps if tg.uses_steps else (), st.validation
+        steps, names = validation_steps(st) if tg.uses_steps else (), st.validation
     else:
         steps, names = step_specs(st) if tg.uses_steps else (), st.scenarios
     return ([Job(params=params, vehicle=vehicle, tick_s=st.tick_s, step=sp, trace=True) for sp in steps]
@@ -182,69 +215,65 @@ def _jobs(s: Session, params: EcuParams, held_out: bool = False) -> list[Job]:
                for n in names])
 
 
-def run(s: Session, workers: int, progress: Progress = Progress()) -> Outcome:
-    """The whole session; on Ctrl-C it stops, keeps the best so far and writes the folder all the same."""
-    complete = True
-    with executor(workers, experiments.init_worker, (None,)) as pool:
-        def evaluate(cands: list[tuple[dict, EcuParams, str]]) -> tuple[list[dict], bool]:
-            """Records for (values, params, phase) candidates, in order, cached ones without running; after
-            Ctrl-C only the candidates whose every job finished."""
-            todo = [k for k, c in enumerate(cands) if _key(c[1]) not in s.cache]
-            jobs, owner = [], []
-            for k in todo:
-                js = _jobs(s, cands[k][1])
-                jobs += js
-                owner += [k] * len(js)
-            per = max(1, len(jobs) // max(1, len(todo)))
-            counted = [c[2] != "base" for c in cands]
+def _evaluate(s: Session, pool: concurrent.futures.Executor, cands: list[tuple[dict, EcuParams]], phase: str,
+              progress: Progress) -> tuple[list[dict], bool]:
+    """Records for (values, params) candidates, in order; a parameter set already evaluated is taken from the
+    cache, and one that appears twice in the batch runs once. After Ctrl-C: only the candidates whose every
+    job finished, and False."""
+    todo = list(dict.fromkeys(_key(p) for _v, p in cands if _key(p) not in s.cache))
+    params_of = {_key(p): p for _v, p in cands}
+    jobs, owner = [], []
+    for key in todo:
+        js = _jobs(s, params_of[key])
+        jobs += js
+        owner += [key] * len(js)
+    per = len(jobs) / len(todo) if todo else 1.0
+    counted = phase != "base"
+    results, ok = run_all(pool, experiments.run, jobs, (lambda n: progress.advance(1.0 / per)) if counted else None)
+    for key in todo:
+        mine = [j for j, o in enumerate(owner) if o == key]
+        if all(j in results for j in mine):
+            s.traces[key] = [results[j].pop("trace") for j in mine]
+            res = [results[j] for j in mine]
+            s.cache[key] = {"fitness": s.target.fitness(s.settings, res), "results": res}
+    out = []
+    for values, params in cands:
+        r = s.cache.get(_key(params))
+        if r is None:
+            continue  # interrupted before this candidate finished
+        if counted and _key(params) not in todo:
+            progress.advance(1.0)
+        s.records.append({"n": len(s.records), "phase": phase, "values": values, **r})
+        out.append(s.records[-1])
+        progress.best(min(x["fitness"] for x in s.records))
+    return out, ok
 
-            def advance(n: int) -> None:  # the bar moves by candidates, a job at a time
-                k = owner[n - 1]
-                if counted[k]:
-                    progress.advance(1.0 / per)
 
-            results, ok = run_all(pool, experiments.run, jobs, advance)
-            out = []
-            for k, (values, params, phase) in enumerate(cands):
-                key = _key(params)
-                if key in s.cache:
-                    r = s.cache[key]
-                    if counted[k]:
-                        progress.advance(1.0)
-                else:
-                    mine = [j for j, o in enumerate(owner) if o == k]
-                    if not all(j in results for j in mine):
-                        continue  # interrupted before this candidate finished
-                    s.traces[key] = [results[j].pop("trace") for j in mine]
-                    res = [results[j] for j in mine]
-                    r = {"fitness": s.target.fitness(s.settings, res), "results": res}
-                    s.cache[key] = r
-                s.records.append({"n": len(s.records), "phase": phase, "values": values,
-                                  "fitness": r["fitness"], "results": r["results"]})
-                out.append(s.records[-1])
-                progress.best(min(x["fitness"] for x in s.records))
-            return out, ok
+def run(s: Session, pool: concurrent.futures.Executor, progress: Progress = Progress()) -> Outcome:
+    """The whole session on ``pool`` (an executor whose workers ran :func:`experiments.init_worker`).
 
-        progress.phase("search", s.settings.budget)
-        recs, ok = evaluate([({"base": True}, s.before, "base")])
-        _save(s, False)
-        complete = ok and bool(recs)
-        if complete:
-            complete = _search(s, evaluate)
-        _save(s, complete)
-        best = _best(s)
-        validation = {}
-        if complete and best is not None:
-            progress.phase("validation", 0)
+    On Ctrl-C it stops where it is, keeps the best so far and writes the folder all the same.
+    """
+    best, validation, complete = None, {}, False
+    try:
+        progress.phase("search")
+        recs, ok = _evaluate(s, pool, [({"base": True}, s.before)], "base", progress)
+        _save(s)
+        if ok and recs and _search(s, pool, progress):
+            best = _best(s)
+            progress.phase("before/after runs")
             validation, complete = _validate(s, pool, best)
-    return _finish(s, best, validation, complete)
+    except KeyboardInterrupt:
+        complete = False
+    return _finish(s, best if best is not None else _best(s), validation, complete)
 
 
 def _candidate(s: Session, unit: list[float] | None, values: dict | None = None) -> tuple[dict, EcuParams | None]:
-    """Knob values at a unit point (rounded to 4 digits, so what is written is what was evaluated), or the
-    given values, and the parameter set they make, None if the declared ranges or the target's
-    constraints refuse it."""
-    values = {k.key: k.value(u) for k, u in zip(s.knobs, unit)} if values is None else values
+    """Knob values at a unit point (rounded to 4 digits, so what is written is what was evaluated; the start
+    point exactly the start set's), or the given values, and the parameter set they make, None if the
+    declared ranges or the target's constraints refuse it."""
+    if values is None:
+        values = s.start_values if unit == s.start_unit else {k.key: k.value(u) for k, u in zip(s.knobs, unit)}
     try:
         params = paramset.apply(s.base, s.target.overrides(values))
     except UserError:
@@ -252,53 +281,42 @@ def _candidate(s: Session, unit: list[float] | None, values: dict | None = None)
     return values, params if s.target.feasible(s.settings, s.base, params) else None
 
 
-def _search(s: Session, evaluate) -> bool:
-    start = [k.unit(_start_value(s.base, k)) for k in s.knobs]
-    gen = s.target.optimiser(s.settings, s.knobs, start)
-    used, budget = 0, s.settings.budget
+def _search(s: Session, pool: concurrent.futures.Executor, progress: Progress) -> bool:
+    """The optimiser within the budget; False if interrupted."""
+    gen = budgeted(s.target.optimiser(s.settings, s.knobs, s.start_unit), s.settings.budget)
     try:
         batch = next(gen)
+        while True:
+            cands = [_candidate(s, u) for u in batch]
+            recs, ok = _evaluate(s, pool, [(v, p) for v, p in cands if p is not None], "search", progress)
+            _save(s)  # a session killed outright still leaves what it evaluated for --resume
+            if not ok:
+                return False
+            fit = iter(r["fitness"] for r in recs)
+            batch = gen.send([next(fit) if p is not None else None for _v, p in cands])
     except StopIteration:
         return True
-    while used < budget:
-        batch = batch[:budget - used]
-        cands = [_candidate(s, u) for u in batch]
-        feasible = [(v, p, "search") for v, p in cands if p is not None]
-        recs, ok = evaluate(feasible)
-        _save(s, False)  # a session killed outright still leaves what it evaluated for --resume
-        if not ok:
-            return False
-        fit = iter(r["fitness"] for r in recs)
-        fits = [next(fit) if p is not None else None for _v, p in cands]
-        used += len(recs)
-        if used >= budget:
-            break
-        try:
-            batch = gen.send(fits)
-        except StopIteration:
-            break
-    gen.close()
-    return True
 
 
-def _start_value(base: EcuParams, k: Knob):
+def _start_value(base: EcuParams, k: Knob) -> Any:
     """The knob's value in the start set; knobs that are no parameter (alqg strengths) start at their low end."""
     v = paramset.flat(base).get(k.key)
     if v is None:
         return k.choices[0] if k.choices else k.lo
-    value = v[0]
-    return value if k.choices else min(k.hi, max(k.lo, value))
+    return v[0] if k.choices else min(k.hi, max(k.lo, v[0]))
+
+
+def lowest(rows: list[dict]) -> dict | None:
+    """The lowest fitness, the earliest of equals."""
+    return min(rows, key=lambda r: (r["fitness"], r["n"])) if rows else None
 
 
 def _best(s: Session) -> dict | None:
-    """The pick: the trade-off's for a sweep, else the lowest fitness (the earliest of equals)."""
-    rows = [r for r in s.records]
-    if not rows:
-        return None
-    if s.target.tradeoff is not None and any(r["phase"] == "search" for r in rows):
-        from calibration.session.targets import sweep_pick
-        return sweep_pick(s.settings, s.target, [r for r in rows if r["phase"] == "search"])
-    return min(rows, key=lambda r: (r["fitness"], r["n"]))
+    """The pick: the trade-off's for a sweep, else the lowest fitness."""
+    search = [r for r in s.records if r["phase"] == "search"]
+    if s.target.tradeoff is not None and search:
+        return sweep_pick(s.settings, s.target, search)
+    return lowest(s.records)
 
 
 def best_params(s: Session, rec: dict) -> EcuParams:
@@ -309,9 +327,9 @@ def best_params(s: Session, rec: dict) -> EcuParams:
 
 def lqr_equivalent(s: Session) -> dict | None:
     """alqg: the best phase-1 record (ALQG reduced to LQR), i.e. what the lqr session would calibrate."""
-    rows = [r for r in s.records if r["phase"] == "search"
-            and all(r["values"][k.key] == _start_value(s.base, k) for k in s.knobs[len(LQR_KEYS):])]
-    return min(rows, key=lambda r: (r["fitness"], r["n"])) if rows else None
+    start = s.start_values
+    return lowest([r for r in s.records if r["phase"] == "search"
+                   and all(r["values"][k.key] == start[k.key] for k in s.knobs[len(LQR_KEYS):])])
 
 
 def variants(s: Session, best: dict) -> dict[str, EcuParams]:
@@ -325,9 +343,9 @@ def variants(s: Session, best: dict) -> dict[str, EcuParams]:
     return out
 
 
-def _validate(s: Session, pool, best: dict) -> tuple[dict, bool]:
+def _validate(s: Session, pool: concurrent.futures.Executor, best: dict) -> tuple[dict, bool]:
     """Every variant on the tuning set (from the search where it ran in this process) and the held-out set,
-    with traces for the overlays."""
+    with traces for the overlays: {variant: [tuning runs..., held-out runs...]}."""
     vs = variants(s, best)
     jobs, owner = [], []
     for name, params in vs.items():
@@ -342,7 +360,7 @@ def _validate(s: Session, pool, best: dict) -> tuple[dict, bool]:
     out: dict[str, list[dict]] = {}
     for name, params in vs.items():
         key = _key(params)
-        mine = {held_out: [results[j] for j, o in enumerate(owner) if o == (name, held_out)] for held_out in (False, True)}
+        mine = {h: [results[j] for j, o in enumerate(owner) if o == (name, h)] for h in (False, True)}
         tuning = mine[False] or [{**r, "trace": t} for r, t in zip(s.cache[key]["results"], s.traces[key])]
         out[name] = tuning + mine[True]
     return out, True
@@ -350,21 +368,17 @@ def _validate(s: Session, pool, best: dict) -> tuple[dict, bool]:
 
 def _doc(s: Session, complete: bool) -> dict:
     return {"format": FORMAT, "tool": "acc-hil calibrate", "target": s.target.name, "complete": complete,
-            "git_revision": git_revision(), "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(s.started)),
-            "settings": _jsonable(dataclasses.asdict(s.settings)),
-            "knobs": [dataclasses.asdict(k) for k in s.knobs],
+            "git_revision": s.revision, "started": s.started, "resumed": s.resumed,
+            "settings": s.settings.mapping(), "knobs": [dataclasses.asdict(k) for k in s.knobs],
+            "optimiser": optimiser_settings(s.settings, s.target),
+            "scenario_seeds": {n: scenarios.load(n).seed for n in s.settings.scenarios + s.settings.validation},
+            "scenario_sha256": _fingerprints(s.settings),
             "base_params_toml": hparams.to_toml(s.user_base), "start_params_toml": hparams.to_toml(s.base),
             "identification": s.identification, "evaluations": s.records}
 
 
-def _jsonable(d: dict) -> dict:
-    """Settings as JSON that ``from_mapping`` reads back: tuples as arrays, empty ones left to their default
-    (a file's array is never empty)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items() if v != ()}
-
-
-def _save(s: Session, complete: bool) -> None:
-    write_json(s.out / SESSION_FILE, _doc(s, complete))
+def _save(s: Session) -> None:
+    write_json(s.out / SESSION_FILE, _doc(s, False))
 
 
 def _finish(s: Session, best: dict | None, validation: dict, complete: bool) -> Outcome:
@@ -375,26 +389,21 @@ def _finish(s: Session, best: dict | None, validation: dict, complete: bool) -> 
                "evaluations": sum(r["phase"] != "base" for r in s.records), "budget": s.settings.budget}
     if best is not None:
         before = next(r for r in s.records if r["phase"] == "base")
-        after_params = best_params(s, best)
+        source = f"acc-hil calibrate {s.target.name} session {s.out} at {s.revision or 'unknown revision'}"
+        after = dataclasses.replace(best_params(s, best), source=source[:400])
         header = (f"acc-hil calibrate {s.target.name}: {'complete' if complete else 'INTERRUPTED, best so far'}; "
                   f"session {s.out}\nonly the values that differ from the base; over a base other than the "
                   f"defaults: acc-hil params merge BASE calibrated.toml -o FULL.toml")
-        source = f"acc-hil calibrate {s.target.name} session {s.out} at {doc['git_revision'] or 'unknown revision'}"
-        after_params = dataclasses.replace(after_params, source=source[:400])
-        write_text(s.out / "calibrated.toml", paramset.overlay_toml(s.user_base, after_params, header))
+        write_text(s.out / "calibrated.toml", paramset.overlay_toml(s.user_base, after, header))
         files.append(s.out / "calibrated.toml")
+        changed = [c for c in paramset.diff(s.user_base, after) if c["key"] != "source"]
         summary.update(fitness_before=before["fitness"], fitness_after=best["fitness"], best_evaluation=best["n"],
-                       changed=paramset.diff(s.user_base, after_params))
-        after_runs = validation.get("after", [])
-        summary["after_collisions"] = sum(bool(r.get("collision")) for r in after_runs)
+                       changed=changed,
+                       after_collisions=sum(bool(r.get("collision")) for r in validation.get("after", [])))
         doc.update(best=best["n"], fitness_before=before["fitness"], fitness_after=best["fitness"],
-                   validation=_strip_traces(validation))
-        files += report.write(s, doc, best, validation)
+                   validation={name: [{k: v for k, v in r.items() if k != "trace"} for r in rs]
+                               for name, rs in validation.items()})
+        files += report.write(s, doc, best, changed, validation)
     write_json(s.out / SESSION_FILE, doc)
     summary["files"] = [str(f) for f in files]
-    return Outcome(complete=complete, best=best or {}, files=files, summary=summary)
-
-
-def _strip_traces(validation: dict) -> dict:
-    return {name: [{k: v for k, v in r.items() if k != "trace"} for r in rs] for name, rs in validation.items()}
-
+    return Outcome(complete=complete, summary=summary)

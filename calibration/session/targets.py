@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Generator
 
 from acc_ecu.params import G_MPS2, AlqgParams, EcuParams
-from calibration.session.descent import descend
+from calibration.session.budget import budgeted
+from calibration.session.descent import DESCENT_MIN_STEP, DESCENT_STEP, descend
 from calibration.session.pso import PsoSettings, pso
-from calibration.session.space import Knob, knob
+from calibration.session.space import Knob, knob, parse_bounds
 from calibration.session.steps import StepSpec
 from calibration.session.sweep import pick, sweep
 from hilbase.errors import UserError
@@ -80,8 +81,14 @@ class Settings:
     w_d_err: float = param(1.0, 0.0, 1e4, "1/m^2", "objective weight on the distance error's mean square")
     w_v_rel: float = param(1.0, 0.0, 1e4, "s^2/m^2", "objective weight on the relative speed's mean square")
     w_accel: float = param(1.0, 0.0, 1e4, "s^4/m^2", "objective weight on the acceleration's mean square")
-    box: float = param(10.0, 1.0, 1000.0, "-", "each lqr weight is searched within [1/box, box] times its base")
-    lqr_budget: int = param(20, 1, 100_000, "-", "alqg: evaluations of phase 1 (the lqr descent)")
+    w_jerk: float = param(0.0, 0.0, 1e4, "s^6/m^2", "objective weight on the jerk's mean square (0: the report's cost)")
+    box_factor: float = param(10.0, 1.0, 1000.0, "-", "each lqr weight is searched within [1/box, box] times its base")
+    lqr_budget: int = param(20, 1, 100_000, "-", "alqg: evaluations of phase 1 (the lqr descent); at most budget")
+
+    def mapping(self) -> dict:
+        """As a mapping :func:`hilbase.params.from_mapping` reads back: tuples as arrays, empty ones left to
+        their default (an array in a file is never empty)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items() if v != ()}
 
 
 Optimiser = Generator[list[list[float]], list, object]
@@ -111,21 +118,31 @@ class Target:
     controller: str | None = None  # the upper controller the target tunes ("before" is the base with it)
     uses_steps: bool = False
     tradeoff: tuple[str, str] | None = None  # sweeps: the two costs, as keys of :func:`costs`
-    validation_steps: tuple[StepSpec, ...] = field(default_factory=tuple)
 
 
 def _with_bounds(s: Settings, knobs: list[Knob]) -> list[Knob]:
-    """The knobs with any ``--bounds KEY=LO:HI`` applied (checked against the declared ranges)."""
-    from calibration.session.space import parse_bounds
+    """The knobs with any ``--bounds KEY=LO:HI`` applied: a parameter's within its declared range, another
+    knob's (alqg's strengths) within its own bounds; a choice has no bounds."""
     given = {}
     for text in s.bounds:
         key, lo, hi = parse_bounds(text)
         given[key] = (lo, hi)
-    keys = {k.key for k in knobs}
-    unknown = sorted(set(given) - keys)
-    if unknown:
-        raise UserError(f"--bounds '{unknown[0]}': not a knob of '{s.target}'; its knobs are {', '.join(sorted(keys))}")
-    return [knob(k.key, *given[k.key], log=k.log) if k.key in given and not k.choices else k for k in knobs]
+    by_key = {k.key: k for k in knobs}
+    for key, (lo, hi) in given.items():
+        k = by_key.get(key)
+        if k is None:
+            raise UserError(f"--bounds '{key}': not a knob of '{s.target}'; its knobs are {', '.join(by_key)}")
+        if k.choices:
+            raise UserError(f"--bounds '{key}': a choice among {', '.join(map(str, k.choices))}, it has no bounds")
+    return [_bounded(k, *given[k.key]) if k.key in given else k for k in knobs]
+
+
+def _bounded(k: Knob, lo: float, hi: float) -> Knob:
+    if not k.key.startswith("alqg.strength."):
+        return knob(k.key, lo, hi, log=k.log)
+    if not 0.0 <= lo <= hi <= STRENGTH_MAX:
+        raise UserError(f"--bounds '{k.key}': a strength lies within [0, {STRENGTH_MAX:g}], got [{lo:g}, {hi:g}]")
+    return dataclasses.replace(k, lo=lo, hi=hi)
 
 
 # ---- fuzzy-pid ----------------------------------------------------------------------------------------------
@@ -155,6 +172,13 @@ def step_specs(s: Settings) -> tuple[StepSpec, ...]:
     return tuple(StepSpec(speed_kph=v, step_mps2=s.step_mps2, noise=s.noise) for v in s.speeds_kph)
 
 
+def validation_steps(s: Settings) -> tuple[StepSpec, ...]:
+    """Held-out steps: two speeds between and beyond the tuning ones, and a step twice as large."""
+    return (StepSpec(speed_kph=45.0, step_mps2=s.step_mps2, noise=s.noise),
+            StepSpec(speed_kph=75.0, step_mps2=s.step_mps2, noise=s.noise),
+            StepSpec(speed_kph=50.0, step_mps2=2.0 * s.step_mps2, noise=s.noise))
+
+
 # ---- buffer-zone, t-safety ------------------------------------------------------------------------------------
 
 def costs(results: list[dict]) -> dict[str, float]:
@@ -177,6 +201,8 @@ def _tradeoff_fitness(a: str, b: str) -> Callable[[Settings, list[dict]], float]
     return fitness
 
 
+# Magnitudes of the sweeps' costs over a default scenario set, so that the progress bar's and convergence
+# plot's single figure weighs both about equally; the pick itself normalises over the sweep.
 TYPICAL = {"actuator_alternations": 10.0, "accel_tracking_rms_mps2": 0.1, "ccs_acc_switches": 5.0, "gap_overshoot_m": 5.0}
 
 
@@ -187,28 +213,33 @@ def _sweep(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
 def sweep_pick(s: Settings, target: Target, records: list[dict]) -> dict:
     """The record chosen on the trade-off among the sweep's collision-free points (all, if none is)."""
     a, b = target.tradeoff
-    rows = [r for r in records if r["phase"] == "search"]
-    safe = [r for r in rows if not costs(r["results"])["collisions"]] or rows
-    ca = [costs(r["results"])[a] for r in safe]
-    cb = [costs(r["results"])[b] for r in safe]
-    return safe[pick(ca, cb, s.weight)]
+    rows = [(r, costs(r["results"])) for r in records]
+    safe = [rc for rc in rows if not rc[1]["collisions"]] or rows
+    return safe[pick([c[a] for _r, c in safe], [c[b] for _r, c in safe], s.weight)][0]
 
 
 # ---- lqr, alqg ------------------------------------------------------------------------------------------------
 
 def following_cost(s: Settings, results: list[dict]) -> float:
-    """J = mean over scenarios of w_d ms(d_err) + w_v ms(v_rel) + w_a ms(a) while following, + penalties."""
+    """J = mean over scenarios of w_d ms(d_err) + w_v ms(v_rel) + w_a ms(a) (+ w_j ms(jerk)) while following,
+    + penalties."""
     total = 0.0
     for r in results:
         if r["ms_d_err_m2"] is None:
             total += PENALTY
             continue
-        total += s.w_d_err * r["ms_d_err_m2"] + s.w_v_rel * r["ms_v_rel_m2ps2"] + s.w_accel * r["ms_accel_m2ps4"]
+        total += s.w_d_err * r["ms_d_err_m2"] + s.w_v_rel * r["ms_v_rel_m2ps2"] + s.w_accel * r["ms_accel_m2ps4"] \
+            + (s.w_jerk * r["ms_jerk_m2ps6"] if s.w_jerk else 0.0)
         total += PENALTY * bool(r["collision"])
     return total / len(results)
 
 
 def _lqr_knobs(s: Settings, base: EcuParams) -> list[Knob]:
+    return _with_bounds(s, _lqr_box(base, s))
+
+
+def _lqr_box(base: EcuParams, s: Settings) -> list[Knob]:
+    """The four weights, each within [1/box, box] times the base's (inside the declared ranges), log scale."""
     out = []
     for key in LQR_KEYS:
         v = getattr(base.lqr, key.split(".")[1])
@@ -216,8 +247,8 @@ def _lqr_knobs(s: Settings, base: EcuParams) -> list[Knob]:
             raise UserError(f"'{key}' = {v} in the base parameter set: the descent scales the weights, so each "
                             f"must be above 0")
         lo, hi = knob(key).lo, knob(key).hi
-        out.append(knob(key, max(lo, v / s.box), min(hi, v * s.box), log=True))
-    return _with_bounds(s, out)
+        out.append(knob(key, max(lo, v / s.box_factor), min(hi, v * s.box_factor), log=True))
+    return out
 
 
 def sum_constraint(s: Settings, base: EcuParams, p: EcuParams) -> bool:
@@ -233,13 +264,12 @@ def _values_key(knobs: list[Knob]) -> Callable[[tuple[float, ...]], tuple]:
 
 
 def _descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
-    x, _f = yield from descend(start, [len(k.choices) for k in knobs], key=_values_key(knobs))
-    return x
+    return descend(start, [len(k.choices) for k in knobs], key=_values_key(knobs))
 
 
 def _alqg_knobs(s: Settings, base: EcuParams) -> list[Knob]:
-    return _lqr_knobs(s, base) + [knob("alqg.estimator")] + [
-        Knob(key=f"alqg.strength.{lv}", lo=0.0, hi=STRENGTH_MAX) for lv in ALQG_LEVELS]
+    return _with_bounds(s, _lqr_box(base, s) + [knob("alqg.estimator")] + [
+        Knob(key=f"alqg.strength.{lv}", lo=0.0, hi=STRENGTH_MAX) for lv in ALQG_LEVELS])
 
 
 def alqg_overrides(values: dict) -> dict:
@@ -263,80 +293,68 @@ def degenerate_alqg(base: EcuParams) -> EcuParams:
 
 def _alqg_descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
     """Phase 1: the lqr descent on the first four knobs, the rest held where ALQG is LQR, for
-    ``lqr_budget`` evaluations; phase 2: the descent on the rest from phase 1's best."""
+    ``lqr_budget`` evaluations, counted as the session counts its own; phase 2: the descent on the rest
+    from phase 1's best."""
     n1 = len(LQR_KEYS)
     choices = [len(k.choices) for k in knobs]
     rest = list(start[n1:])
     whole, seen = _values_key(knobs), set()
-    x1, f1 = yield from _within(descend(start[:n1], choices[:n1], key=lambda u: whole(tuple(u) + tuple(rest)),
-                                        seen=seen), s.lqr_budget, lambda u: list(u) + rest)
-    if x1 is None:
-        return None
-    x2, _f = yield from _within(descend(rest, choices[n1:], fitness_start=f1, seen=seen,
-                                        key=lambda u: whole(tuple(x1) + tuple(u))),
-                                math.inf, lambda u: list(x1) + list(u))
-    return list(x1) + list(x2 or rest)
-
-
-def _within(gen, budget: float, widen: Callable[[list[float]], list[float]]):
-    """Drive a descent over some of the axes (``widen`` makes its points whole) for at most ``budget``
-    feasible evaluations, counting them as the session's runner does; its best (point, fitness)."""
-    used, best_x, best_f = 0, None, math.inf
-    try:
-        batch = next(gen)
-        while used < budget:
-            batch = batch[:int(min(len(batch), budget - used))]
-            fits = yield [widen(u) for u in batch]
-            for u, f in zip(batch, fits):
-                if f is not None:
-                    used += 1
-                    if f < best_f:
-                        best_x, best_f = tuple(u), f
-            if used >= budget:
-                break
-            batch = gen.send(fits)
-    except StopIteration as stop:
-        if stop.value is not None and stop.value[1] <= best_f:
-            best_x, best_f = stop.value
-    return best_x, best_f
+    x1, f1 = yield from budgeted(descend(start[:n1], choices[:n1], key=lambda u: whole(tuple(u) + tuple(rest)),
+                                         seen=seen), s.lqr_budget, lambda u: list(u) + rest)
+    yield from budgeted(descend(rest, choices[n1:], fitness_start=f1, seen=seen,
+                                key=lambda u: whole(tuple(x1) + tuple(u))), math.inf, lambda u: list(x1) + list(u))
 
 
 def _lqr_start(base: EcuParams) -> EcuParams:
     return dataclasses.replace(base, controller="lqr")
 
 
+FOLLOWING_TUNING = ("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph", "lead-brakes-to-stop-40kph")
+FOLLOWING_HELD_OUT = ("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph")
+
+
+def _sweep_target(name: str, summary: str, *, knob_key: str, bounds: tuple, costs_: tuple[str, str],
+                  tuning: tuple[str, ...], held_out: tuple[str, ...]) -> Target:
+    """A one-knob sweep over ``bounds`` (None: the declared end) against two costs of :func:`costs`."""
+    return Target(name=name, summary=summary, default_budget=9, default_scenarios=tuning,
+                  default_validation=held_out, knobs=lambda s, base: _with_bounds(s, [knob(knob_key, *bounds)]),
+                  fitness=_tradeoff_fitness(*costs_), optimiser=_sweep, tradeoff=costs_)
+
+
 TARGETS: dict[str, Target] = {t.name: t for t in (
     Target(name="fuzzy-pid", summary="throttle fuzzy-PID scaling factors by particle swarm on step responses",
            default_budget=100, default_scenarios=(), default_validation=("cruise-50kph", "lead-sinusoidal-noisy"),
-           knobs=_fuzzy_knobs, fitness=step_fitness, optimiser=_pso, uses_steps=True,
-           validation_steps=(StepSpec(speed_kph=45.0), StepSpec(speed_kph=75.0),
-                             StepSpec(speed_kph=50.0, step_mps2=1.0))),
-    Target(name="buffer-zone", summary="throttle/brake buffer zone h: actuator switches against accel tracking",
-           default_budget=9, default_scenarios=("lead-sinusoidal-noisy", "stop-and-go-30kph", "approach-72kph-lead-50kph"),
-           default_validation=("lead-brakes-to-stop-40kph", "cut-in-40kph-lead-30kph"),
-           knobs=lambda s, base: _with_bounds(s, [knob("switching.buffer_mps2", 0.0, 0.1 * G_MPS2)]),
-           fitness=_tradeoff_fitness("actuator_alternations", "accel_tracking_rms_mps2"), optimiser=_sweep,
-           tradeoff=("actuator_alternations", "accel_tracking_rms_mps2")),
-    Target(name="t-safety", summary="CCS/ACC t_safety: mode switches against gap overshoot",
-           default_budget=9, default_scenarios=("lead-sinusoidal-set-speed-77kph", "approach-72kph-lead-50kph",
-                                                "cut-out-40kph-to-50kph"),
-           default_validation=("cut-in-50kph-lead-40kph", "cut-in-30kph-lead-40kph", "cut-out-30kph-to-40kph"),
-           knobs=lambda s, base: _with_bounds(s, [knob("switching.t_safety")]),
-           fitness=_tradeoff_fitness("ccs_acc_switches", "gap_overshoot_m"), optimiser=_sweep,
-           tradeoff=("ccs_acc_switches", "gap_overshoot_m")),
+           knobs=_fuzzy_knobs, fitness=step_fitness, optimiser=_pso, uses_steps=True),
+    _sweep_target("buffer-zone", "throttle/brake buffer zone h: throttle/brake alternations against accel tracking",
+                  knob_key="switching.buffer_mps2", bounds=(0.0, 0.1 * G_MPS2),
+                  costs_=("actuator_alternations", "accel_tracking_rms_mps2"),
+                  tuning=("lead-sinusoidal-noisy", "stop-and-go-30kph", "approach-72kph-lead-50kph"),
+                  held_out=("lead-brakes-to-stop-40kph", "cut-in-40kph-lead-30kph")),
+    _sweep_target("t-safety", "CCS/ACC t_safety: mode switches against gap overshoot",
+                  knob_key="switching.t_safety", bounds=(None, None), costs_=("ccs_acc_switches", "gap_overshoot_m"),
+                  tuning=("lead-sinusoidal-set-speed-77kph", "approach-72kph-lead-50kph", "cut-in-50kph-lead-40kph",
+                          "cut-out-40kph-to-50kph"),
+                  held_out=("cut-in-30kph-lead-40kph", "cut-out-30kph-to-40kph")),
     Target(name="lqr", summary="LQR weights Q, R by coordinate descent on the following cost",
-           default_budget=20, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
-                                                 "lead-brakes-to-stop-40kph"),
-           default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
+           default_budget=20, default_scenarios=FOLLOWING_TUNING, default_validation=FOLLOWING_HELD_OUT,
            knobs=_lqr_knobs, fitness=following_cost, optimiser=_descent, feasible=sum_constraint,
            controller="lqr", prepare=_lqr_start),
     Target(name="alqg", summary="ALQG: the lqr descent, then the rule boxes and the Kalman filter",
-           default_budget=32, default_scenarios=("lead-sinusoidal-noisy", "cut-in-50kph-lead-40kph",
-                                                 "lead-brakes-to-stop-40kph"),
-           default_validation=("stop-and-go-30kph", "cut-in-40kph-lead-30kph", "approach-72kph-lead-50kph"),
+           default_budget=32, default_scenarios=FOLLOWING_TUNING, default_validation=FOLLOWING_HELD_OUT,
            knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent, overrides=alqg_overrides,
            feasible=sum_constraint, controller="alqg", prepare=degenerate_alqg),
 )}
+
+
+def optimiser_settings(s: Settings, t: Target) -> dict:
+    """What session.json records of the optimiser, beyond the seed and the budget."""
+    if t.optimiser is _pso:
+        return {"name": "particle swarm", **dataclasses.asdict(PsoSettings(particles=s.particles)),
+                "iterations": math.ceil(s.budget / s.particles)}
+    if t.optimiser is _sweep:
+        return {"name": "sweep", "points": s.budget, "pick_weight": s.weight}
+    return {"name": "coordinate descent", "step": DESCENT_STEP, "min_step": DESCENT_MIN_STEP,
+            **({"phase1_budget": s.lqr_budget} if t.optimiser is _alqg_descent else {})}
 
 
 def target(name: str) -> Target:
