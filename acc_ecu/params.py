@@ -143,12 +143,24 @@ class AlqgParams:
     higher_hi: float = param(10.0, 1e-3, 100.0, "-", "'higher' level box, upper factor")
     estimator: bool = param(True, doc="estimate the state with the lqg Kalman filter (the report's ALQG); false: "
                                       "the measured state, as lqr has it")
+    # How strongly each phase-plane region's rule acts: its weight boxes are the level boxes above with every
+    # factor raised to this power (1: the rule as declared; 0: the box shrinks to the nominal point, the rule off).
+    r1_strength: float = param(1.0, 0.0, 2.0, "-", "region #1's rule (too far, lead faster)")
+    r2_strength: float = param(1.0, 0.0, 2.0, "-", "region #2's rule (too far, level)")
+    r3_strength: float = param(1.0, 0.0, 2.0, "-", "region #3's rule (too far, closing)")
+    r4_strength: float = param(1.0, 0.0, 2.0, "-", "region #4's rule (too close, lead faster)")
+    r5_strength: float = param(1.0, 0.0, 2.0, "-", "region #5's rule (too close, level)")
+    r6_strength: float = param(1.0, 0.0, 2.0, "-", "region #6's rule (too close, closing)")
+    r7_strength: float = param(1.0, 0.0, 2.0, "-", "region #7's rule (about right, lead faster)")
+    r8_strength: float = param(1.0, 0.0, 2.0, "-", "region #8's rule (about right, level: steady state)")
+    r9_strength: float = param(1.0, 0.0, 2.0, "-", "region #9's rule (about right, closing)")
+    dead_zone_strength: float = param(1.0, 0.0, 2.0, "-", "the dead zone's rule")
 
     def check(self) -> None:
         """Each level's box must be a box, and 'lower'/'higher' no nearer than touching 'nominal', as said above.
 
-        A box may shrink to a point (lo = hi). With every level at the point 1 and no estimator,
-        ALQG is LQR exactly: the calibration's alqg session starts from there.
+        A box may shrink to a point (lo = hi). With every region's strength 0 (or every level at the
+        point 1) and no estimator, ALQG is LQR exactly: the calibration's alqg session starts there.
         """
         from hilbase.errors import UserError
         for a, b in (("lowest_lo", "lowest_hi"), ("lower_lo", "lower_hi"), ("nominal_lo", "nominal_hi"),

@@ -202,7 +202,7 @@ def _refused(r, *needles):
     (["lqr", "--w-d-err", "-1"], ["'--w-d-err' = -1.0 is out of range"]),
     (["lqr", "--bounds", "lqr.r=0.1:1"], ["breaks the target's constraints", "sum constraint"]),
     (["alqg", "--bounds", "alqg.estimator=0:1"], ["a choice among False, True"]),
-    (["alqg", "--bounds", "alqg.strength.lower=0:3"], ["within [0, 1.5]"]),
+    (["alqg", "--bounds", "alqg.r6_strength=0:3"], ["outside its declared range [0.0, 2.0]"]),
     (["alqg", "--budget", "5", "--lqr-budget", "8"], ["--lqr-budget 8 is above --budget 5"]),
     (["fuzzy-pid", "--speed-kph", "500"], ["'--speed-kph[0]' = 500.0 is out of range"]),
 ])

@@ -6,8 +6,10 @@ state:
 
 1. The estimated state is placed in the phase plane (x: v_rel, y: d_err) in one
    of the report's nine regions or the dead zone (:func:`classify`).
-2. The region's rule (:data:`RULES`) gives a box on (Q1, Q2, Q3, R); with the sum
-   constraint Q1 + Q2 + Q3 + R >= C (eq. 32; the report's "Q1+Q1+Q1" is a typo).
+2. The region's rule (:data:`RULES`) gives a box on (Q1, Q2, Q3, R), its levels' factors
+   raised to the region's strength (1 as declared, 0 the nominal point: the calibration tunes
+   each region through it); with the sum constraint Q1 + Q2 + Q3 + R >= C (eq. 32; the
+   report's "Q1+Q1+Q1" is a typo).
 3. Coordinate descent (eqs. 33-34), warm-started from last tick's weights, finds
    the grid point of that box minimising the horizon cost J (eq. 31) from the
    current state.
@@ -216,15 +218,24 @@ def design(p: AlqgParams, w: LqrParams, plant: PlantParams, tick_s: float,
                Level.NOMINAL: (p.nominal_lo, p.nominal_hi), Level.HIGHER: (p.higher_lo, p.higher_hi)}
     sum_min = p.sum_min_fraction * nominal.sum()
     steps = max(1, round(p.horizon_s / tick_s))
-    tables = {}
-    for levels in dict.fromkeys(RULES.values()):
-        box = np.array([factors[lv] for lv in levels]) * nominal[:, None]
-        if box.max(axis=1).sum() < sum_min:
-            raise UserError(f"alqg: no weights in the box {box.tolist()} reach the sum constraint "
-                            f"C = {sum_min:.3g} (sum_min_fraction); raise the levels or lower it")
-        tables[levels] = weight_table(box, g, h, np.diag(nominal[:3]), nominal[3], steps, sum_min,
-                                      p.grid_points)
-    return {region: tables[levels] for region, levels in RULES.items()}
+    tables: dict[tuple, WeightTable] = {}
+    out = {}
+    for region, levels in RULES.items():
+        s = strength(p, region)
+        box = np.array([[lo ** s, hi ** s] for lo, hi in (factors[lv] for lv in levels)]) * nominal[:, None]
+        key = tuple(box.ravel())  # regions with the same rule and strength share one table
+        if key not in tables:
+            if box.max(axis=1).sum() < sum_min:
+                raise UserError(f"alqg: no weights in the box {box.tolist()} reach the sum constraint "
+                                f"C = {sum_min:.3g} (sum_min_fraction); raise the levels or lower it")
+            tables[key] = weight_table(box, g, h, np.diag(nominal[:3]), nominal[3], steps, sum_min, p.grid_points)
+        out[region] = tables[key]
+    return out
+
+
+def strength(p: AlqgParams, region: Region) -> float:
+    """How strongly the region's rule acts (``AlqgParams.r1_strength`` ...)."""
+    return p.dead_zone_strength if region is Region.DEAD_ZONE else getattr(p, f"r{int(region)}_strength")
 
 
 @dataclass(frozen=True, slots=True)

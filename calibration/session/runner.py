@@ -275,7 +275,7 @@ def _candidate(s: Session, unit: list[float] | None, values: dict | None = None)
     if values is None:
         values = s.start_values if unit == s.start_unit else {k.key: k.value(u) for k, u in zip(s.knobs, unit)}
     try:
-        params = paramset.apply(s.base, s.target.overrides(values))
+        params = paramset.apply(s.base, values)
     except UserError:
         return values, None
     return values, params if s.target.feasible(s.settings, s.base, params) else None
@@ -299,11 +299,9 @@ def _search(s: Session, pool: concurrent.futures.Executor, progress: Progress) -
 
 
 def _start_value(base: EcuParams, k: Knob) -> Any:
-    """The knob's value in the start set; knobs that are no parameter (alqg strengths) start at their low end."""
-    v = paramset.flat(base).get(k.key)
-    if v is None:
-        return k.choices[0] if k.choices else k.lo
-    return v[0] if k.choices else min(k.hi, max(k.lo, v[0]))
+    """The knob's value in the start set, clamped into its bounds."""
+    v = paramset.flat(base)[k.key][0]
+    return v if k.choices else min(k.hi, max(k.lo, v))
 
 
 def lowest(rows: list[dict]) -> dict | None:
@@ -322,7 +320,7 @@ def _best(s: Session) -> dict | None:
 def best_params(s: Session, rec: dict) -> EcuParams:
     if rec["phase"] == "base":
         return s.before
-    return paramset.apply(s.base, s.target.overrides(rec["values"]))
+    return paramset.apply(s.base, rec["values"])
 
 
 def lqr_equivalent(s: Session) -> dict | None:

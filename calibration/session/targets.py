@@ -12,18 +12,17 @@ t-safety          switching.t_safety                           sweep, trade-off 
 lqr               lqr.q_d_err, q_v_rel, q_a_f, r               coordinate descent J = w_d ms(d_err)
                                                                                   + w_v ms(v_rel) + w_a ms(a)
 alqg              phase 1: lqr's knobs with ALQG reduced to    coordinate descent the same J
-                  LQR; phase 2: alqg.estimator and the
-                  strength of each rule level's box
+                  LQR; phase 2: alqg.estimator and each
+                  phase-plane region's rule strength
 ================  ===========================================  =================  ==========================
 
-ALQG contains LQR: with every rule level's box the single point 1 (times the nominal weights)
-and no Kalman filter (``alqg.estimator = false``) it computes LQR's gain and output exactly.
-So the alqg session's phase 1 is the lqr session's descent on that degenerate ALQG (the same
-points, the same fitness), and phase 2 opens the boxes from there, accepting only
-improvements: a calibrated ALQG never scores worse than a calibrated LQR on its tuning set.
-Phase 2's "strength" s of a level scales its box's factors in log from the point 1 (s = 0:
-that rule is off) to the declared default box (s = 1, the report's rules as acc_ecu.params
-declares them) and beyond (s up to 1.5).
+ALQG contains LQR: with every region's rule strength 0 (its boxes the nominal point) and no
+Kalman filter (``alqg.estimator = false``) it computes LQR's gain and output exactly. So the
+alqg session's phase 1 is the lqr session's descent on that degenerate ALQG (the same points, the
+same fitness), and phase 2 turns the regions' rules (``alqg.r1_strength`` ... ``r9_strength``,
+``dead_zone_strength``: 1 is the rule as declared, the report's) and the filter on from there,
+region by region, accepting only improvements: a calibrated ALQG never scores worse than a
+calibrated LQR on its tuning set.
 
 A collision, or a run that never follows a target where the objective needs it, costs
 ``PENALTY`` on top, so no such candidate beats one that drove safely.
@@ -36,7 +35,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Generator
 
-from acc_ecu.params import G_MPS2, AlqgParams, EcuParams
+from acc_ecu.params import G_MPS2, EcuParams
 from calibration.session.budget import budgeted
 from calibration.session.descent import DESCENT_MIN_STEP, DESCENT_STEP, descend
 from calibration.session.pso import PsoSettings, pso
@@ -47,8 +46,7 @@ from hilbase.errors import UserError
 from hilbase.params import param
 
 PENALTY = 1000.0
-ALQG_LEVELS = ("lowest", "lower", "nominal", "higher")
-STRENGTH_MAX = 1.5
+ALQG_STRENGTHS = tuple(f"alqg.r{k}_strength" for k in range(1, 10)) + ("alqg.dead_zone_strength",)
 LQR_KEYS = ("lqr.q_d_err", "lqr.q_v_rel", "lqr.q_a_f", "lqr.r")
 
 
@@ -109,8 +107,6 @@ class Target:
     fitness: Callable[[Settings, list[dict]], float]
     # optimiser(settings, knobs, start point in unit coordinates) -> generator
     optimiser: Callable[[Settings, list[Knob], list[float]], Optimiser]
-    # values of the knobs -> parameter values (the alqg strengths become box factors)
-    overrides: Callable[[dict], dict] = lambda values: dict(values)
     # extra feasibility beyond the declared ranges (e.g. the sum constraint), given the candidate's params
     feasible: Callable[[Settings, EcuParams, EcuParams], bool] = lambda s, base, p: True
     # the start of the search: changes to the base before the knobs' start values are read
@@ -121,28 +117,19 @@ class Target:
 
 
 def _with_bounds(s: Settings, knobs: list[Knob]) -> list[Knob]:
-    """The knobs with any ``--bounds KEY=LO:HI`` applied: a parameter's within its declared range, another
-    knob's (alqg's strengths) within its own bounds; a choice has no bounds."""
+    """The knobs with any ``--bounds KEY=LO:HI`` applied, within the declared ranges; a choice has none."""
     given = {}
     for text in s.bounds:
         key, lo, hi = parse_bounds(text)
         given[key] = (lo, hi)
     by_key = {k.key: k for k in knobs}
-    for key, (lo, hi) in given.items():
-        k = by_key.get(key)
-        if k is None:
+    for key in given:
+        if key not in by_key:
             raise UserError(f"--bounds '{key}': not a knob of '{s.target}'; its knobs are {', '.join(by_key)}")
-        if k.choices:
-            raise UserError(f"--bounds '{key}': a choice among {', '.join(map(str, k.choices))}, it has no bounds")
-    return [_bounded(k, *given[k.key]) if k.key in given else k for k in knobs]
-
-
-def _bounded(k: Knob, lo: float, hi: float) -> Knob:
-    if not k.key.startswith("alqg.strength."):
-        return knob(k.key, lo, hi, log=k.log)
-    if not 0.0 <= lo <= hi <= STRENGTH_MAX:
-        raise UserError(f"--bounds '{k.key}': a strength lies within [0, {STRENGTH_MAX:g}], got [{lo:g}, {hi:g}]")
-    return dataclasses.replace(k, lo=lo, hi=hi)
+        if by_key[key].choices:
+            raise UserError(f"--bounds '{key}': a choice among {', '.join(map(str, by_key[key].choices))}, "
+                            f"it has no bounds")
+    return [knob(k.key, *given[k.key], log=k.log) if k.key in given else k for k in knobs]
 
 
 # ---- fuzzy-pid ----------------------------------------------------------------------------------------------
@@ -268,27 +255,13 @@ def _descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
 
 
 def _alqg_knobs(s: Settings, base: EcuParams) -> list[Knob]:
-    return _with_bounds(s, _lqr_box(base, s) + [knob("alqg.estimator")] + [
-        Knob(key=f"alqg.strength.{lv}", lo=0.0, hi=STRENGTH_MAX) for lv in ALQG_LEVELS])
-
-
-def alqg_overrides(values: dict) -> dict:
-    """Strength s of each level -> that level's box factors: declared default ** s (s = 0: the point 1)."""
-    out, d = {}, AlqgParams()
-    for key, v in values.items():
-        if key.startswith("alqg.strength."):
-            lv = key.rsplit(".", 1)[1]
-            for end in ("lo", "hi"):
-                out[f"alqg.{lv}_{end}"] = float(f"{getattr(d, f'{lv}_{end}') ** v:.4g}")
-        else:
-            out[key] = v
-    return out
+    return _with_bounds(s, _lqr_box(base, s) + [knob("alqg.estimator")] + [knob(k) for k in ALQG_STRENGTHS])
 
 
 def degenerate_alqg(base: EcuParams) -> EcuParams:
-    """ALQG reduced to LQR: every level's box the point 1, no Kalman filter (phase 1's configuration)."""
-    point = {f"{lv}_{end}": 1.0 for lv in ALQG_LEVELS for end in ("lo", "hi")}
-    return dataclasses.replace(base, controller="alqg", alqg=dataclasses.replace(base.alqg, estimator=False, **point))
+    """ALQG reduced to LQR: every region's rule off (its boxes the nominal point), no Kalman filter."""
+    off = {k.split(".")[1]: 0.0 for k in ALQG_STRENGTHS}
+    return dataclasses.replace(base, controller="alqg", alqg=dataclasses.replace(base.alqg, estimator=False, **off))
 
 
 def _alqg_descent(s: Settings, knobs: list[Knob], start: list[float]) -> Optimiser:
@@ -341,7 +314,7 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
            controller="lqr", prepare=_lqr_start),
     Target(name="alqg", summary="ALQG: the lqr descent, then the rule boxes and the Kalman filter",
            default_budget=32, default_scenarios=FOLLOWING_TUNING, default_validation=FOLLOWING_HELD_OUT,
-           knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent, overrides=alqg_overrides,
+           knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent,
            feasible=sum_constraint, controller="alqg", prepare=degenerate_alqg),
 )}
 
