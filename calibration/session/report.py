@@ -147,6 +147,10 @@ def kpi_table(validation: dict[str, list[dict]], n_tuning: int) -> str:
     return "\n".join(out)
 
 
+def _range(c: dict) -> str:
+    return "" if c["lo"] is None and c["hi"] is None else f"[{c['lo']}, {c['hi']}]"
+
+
 def _img(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return f"<p><img alt='{html.escape(path.name)}' src='data:image/png;base64,{data}'></p>"
@@ -169,8 +173,9 @@ def write(s, doc: dict, best: dict, changed: list[dict], validation: dict) -> li
             role = "tuning" if k < n_tuning else "held-out"
             files.append(out / f"overlay_{role}_{_slug(r0['label'])}.png")
             overlay(files[-1], f"{r0['label']} ({role})", traces)
-    rows = "".join(f"<tr><td>{html.escape(c['key'])}</td><td>{c['a']!r}</td><td>{c['b']!r}</td>"
-                   f"<td>{html.escape(c['unit'])}</td><td>[{c['lo']}, {c['hi']}]</td></tr>" for c in changed)
+    rows = "".join(f"<tr><td>{html.escape(c['key'])}</td><td>{html.escape(repr(c['a']))}</td>"
+                   f"<td>{html.escape(repr(c['b']))}</td><td>{html.escape(c['unit'])}</td><td>{_range(c)}</td></tr>"
+                   for c in changed)
     st = dataclasses.asdict(s.settings)
     state = "complete" if doc["complete"] else "INTERRUPTED: best so far"
     ident = doc.get("identification")

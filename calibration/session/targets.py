@@ -312,7 +312,7 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
            default_budget=20, default_scenarios=FOLLOWING_TUNING, default_validation=FOLLOWING_HELD_OUT,
            knobs=_lqr_knobs, fitness=following_cost, optimiser=_descent, feasible=sum_constraint,
            controller="lqr", prepare=_lqr_start),
-    Target(name="alqg", summary="ALQG: the lqr descent, then the rule boxes and the Kalman filter",
+    Target(name="alqg", summary="ALQG: the lqr descent, then the Kalman filter and each phase-plane region's rule",
            default_budget=32, default_scenarios=FOLLOWING_TUNING, default_validation=FOLLOWING_HELD_OUT,
            knobs=_alqg_knobs, fitness=following_cost, optimiser=_alqg_descent,
            feasible=sum_constraint, controller="alqg", prepare=degenerate_alqg),
