@@ -181,6 +181,14 @@ def test_alqg_with_point_boxes_and_no_filter_is_lqr_bit_for_bit(tmp_path):
     assert full["ms_d_err_m2"] != lqr["ms_d_err_m2"]  # the rules and the filter do change it
 
 
+def test_a_candidate_the_ecu_refuses_to_build_is_refused_not_a_crash(tmp_path):
+    """A box that cannot meet the sum constraint is found only when ALQG designs: the job says so."""
+    p = paramset.apply(EcuParams(controller="alqg"), {"alqg.sum_min_fraction": 1.0, "alqg.nominal_hi": 1.0})
+    r = run(Job(params=p, vehicle=VehicleParams(), tick_s=0.01,
+                scenario=scenarios.load(short(tmp_path, "cut-in-50kph-lead-40kph", 6.0))))
+    assert "sum constraint" in r["refused"]
+
+
 # ---- sessions from the command line ---------------------------------------------------------------------------
 
 def _refused(r, *needles):

@@ -18,6 +18,7 @@ from calibration.session.steps import StepSpec, run_step
 from calibration.sil import run_sil
 from calibration.summary import ccs_acc_switches, ecu_series, following_errors, summarize
 from dbc import Network
+from hilbase.errors import UserError
 from vehicle_sim.scenario import Scenario
 from vehicle_sim.vehicle import VehicleParams
 
@@ -49,11 +50,16 @@ class Job:
 
 
 def run(job: Job) -> dict:
-    """The job's metrics (see :func:`scenario_metrics`, :func:`step_metrics`)."""
+    """The job's metrics (see :func:`scenario_metrics`, :func:`step_metrics`), or ``{"refused": why}`` when the
+    ECU refuses the candidate as it builds its controllers (an ALQG box that cannot meet its sum constraint):
+    checks that only the build can make."""
     network = _NETWORK or Network.load()
-    if job.step is not None:
-        return step_metrics(job, network)
-    return scenario_metrics(job, network)
+    try:
+        if job.step is not None:
+            return step_metrics(job, network)
+        return scenario_metrics(job, network)
+    except UserError as e:
+        return {"label": job.label, "refused": str(e)}
 
 
 def step_metrics(job: Job, network: Network) -> dict:

@@ -216,10 +216,11 @@ def _jobs(s: Session, params: EcuParams, held_out: bool = False) -> list[Job]:
 
 
 def _evaluate(s: Session, pool: concurrent.futures.Executor, cands: list[tuple[dict, EcuParams]], phase: str,
-              progress: Progress) -> tuple[list[dict], bool]:
-    """Records for (values, params) candidates, in order; a parameter set already evaluated is taken from the
-    cache, and one that appears twice in the batch runs once. After Ctrl-C: only the candidates whose every
-    job finished, and False."""
+              progress: Progress) -> tuple[list[dict | None], bool]:
+    """Records for (values, params) candidates, aligned with them: None for one the ECU refused to build (not
+    recorded, costs nothing); a parameter set already evaluated is taken from the cache, and one that
+    appears twice in the batch runs once. After Ctrl-C: the leading candidates whose every job finished,
+    and False."""
     todo = list(dict.fromkeys(_key(p) for _v, p in cands if _key(p) not in s.cache))
     params_of = {_key(p): p for _v, p in cands}
     jobs, owner = [], []
@@ -233,16 +234,23 @@ def _evaluate(s: Session, pool: concurrent.futures.Executor, cands: list[tuple[d
     for key in todo:
         mine = [j for j, o in enumerate(owner) if o == key]
         if all(j in results for j in mine):
-            s.traces[key] = [results[j].pop("trace") for j in mine]
             res = [results[j] for j in mine]
+            refused = next((r["refused"] for r in res if "refused" in r), None)
+            if refused is not None:
+                s.cache[key] = {"refused": refused}
+                continue
+            s.traces[key] = [r.pop("trace") for r in res]
             s.cache[key] = {"fitness": s.target.fitness(s.settings, res), "results": res}
-    out = []
+    out: list[dict | None] = []
     for values, params in cands:
         r = s.cache.get(_key(params))
         if r is None:
-            continue  # interrupted before this candidate finished
+            break  # interrupted before this candidate finished
         if counted and _key(params) not in todo:
             progress.advance(1.0)
+        if "refused" in r:
+            out.append(None)
+            continue
         s.records.append({"n": len(s.records), "phase": phase, "values": values, **r})
         out.append(s.records[-1])
         progress.best(min(x["fitness"] for x in s.records))
@@ -258,6 +266,8 @@ def run(s: Session, pool: concurrent.futures.Executor, progress: Progress = Prog
     try:
         progress.phase("search")
         recs, ok = _evaluate(s, pool, [({"base": True}, s.before)], "base", progress)
+        if recs == [None]:
+            raise UserError(f"the base parameter set does not build: {s.cache[_key(s.before)]['refused']}")
         _save(s)
         if ok and recs and _search(s, pool, progress):
             best = _best(s)
@@ -292,8 +302,8 @@ def _search(s: Session, pool: concurrent.futures.Executor, progress: Progress) -
             _save(s)  # a session killed outright still leaves what it evaluated for --resume
             if not ok:
                 return False
-            fit = iter(r["fitness"] for r in recs)
-            batch = gen.send([next(fit) if p is not None else None for _v, p in cands])
+            rec = iter(recs)
+            batch = gen.send([None if p is None or (r := next(rec)) is None else r["fitness"] for _v, p in cands])
     except StopIteration:
         return True
 
