@@ -74,16 +74,8 @@ def merge_files(base: str | os.PathLike, overlay: str | os.PathLike) -> EcuParam
 
 
 def overlay_toml(base: EcuParams, new: EcuParams, header: str = "") -> str:
-    """A calibration file holding only what ``new`` changes from ``base`` (plus ``source``), commented."""
+    """A calibration file holding only what ``new`` changes from ``base`` (plus ``source``), each value
+    commented with what it was."""
     fb, fn = flat(base), flat(new)
-    changed = {k: fn[k] for k in fn if fn[k][0] != fb[k][0]}
-    top, tables = [], {}
-    for key, (value, unit, lo, hi, doc) in changed.items():
-        table, _, name = key.rpartition(".")
-        was = f"was {fb[key][0]!r}"
-        rng = f" [{lo}, {hi}]" if lo is not None or hi is not None else ""
-        line = f"{name} = {hparams.toml_value(value)}  # {unit}{rng} {was}".replace("#  ", "# ")
-        (tables.setdefault(table, []) if table else top).append(line)
-    head = "".join(f"# {h}\n" for h in header.splitlines())
-    parts = ["\n".join(top)] + [f"[{t}]\n" + "\n".join(lines) for t, lines in tables.items()]
-    return head + "\n\n".join(p for p in parts if p) + "\n"
+    changed = {k: f"was {fb[k][0]!r}" for k in fn if fn[k][0] != fb[k][0]}
+    return "".join(f"# {h}\n" for h in header.splitlines()) + hparams.to_toml(new, only=changed)

@@ -179,13 +179,20 @@ def describe(obj: Any, prefix: str = "") -> list[tuple[str, Any, str, Any, Any, 
     return rows
 
 
-def to_toml(obj: Any) -> str:
-    """The parameter set as a TOML file that ``load`` reads back, each value commented with unit, range, doc."""
+def to_toml(obj: Any, only: Mapping[str, str] | None = None) -> str:
+    """The parameter set as a TOML file that ``load`` reads back, each value commented with unit, range, doc.
+
+    ``only``: write just these keys, each commented with unit, range and the note given instead of the doc
+    (a file of what changed, over a base)."""
     top, tables = [], {}
     for key, value, unit, lo, hi, doc in describe(obj):
+        if only is not None and key not in only:
+            continue
+        note = doc if only is None else only[key]
         table, _, name = key.rpartition(".")
-        rng = f" [{lo}, {hi}]" if lo is not None or hi is not None else ""
-        line = f"{name} = {toml_value(value)}" + (f"  # {unit}{rng} {doc}".rstrip() if unit or rng or doc else "")
+        rng = f"[{lo}, {hi}]" if lo is not None or hi is not None else ""
+        comment = " ".join(part for part in (unit, rng, note) if part)
+        line = f"{name} = {toml_value(value)}" + (f"  # {comment}" if comment else "")
         (tables.setdefault(table, []) if table else top).append(line)
     parts = ["\n".join(top)] + [f"[{t}]\n" + "\n".join(lines) for t, lines in tables.items()]
     return "\n\n".join(p for p in parts if p) + "\n"

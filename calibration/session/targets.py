@@ -39,7 +39,7 @@ from acc_ecu.params import G_MPS2, EcuParams
 from calibration.session.budget import budgeted
 from calibration.session.descent import DESCENT_MIN_STEP, DESCENT_STEP, descend
 from calibration.session.pso import PsoSettings, pso
-from calibration.session.space import Knob, knob, parse_bounds
+from calibration.session.space import Knob, declared, knob, parse_bounds
 from calibration.session.steps import StepSpec
 from calibration.session.sweep import pick, sweep
 from hilbase.errors import UserError
@@ -233,8 +233,8 @@ def _lqr_box(base: EcuParams, s: Settings) -> list[Knob]:
         if v <= 0.0:
             raise UserError(f"'{key}' = {v} in the base parameter set: the descent scales the weights, so each "
                             f"must be above 0")
-        lo, hi = knob(key).lo, knob(key).hi
-        out.append(knob(key, max(lo, v / s.box_factor), min(hi, v * s.box_factor), log=True))
+        d = declared(key)
+        out.append(knob(key, max(d.lo, v / s.box_factor), min(d.hi, v * s.box_factor), log=True))
     return out
 
 
