@@ -8,11 +8,14 @@ from acc_ecu.node import EcuNode
 from acc_ecu.params import load_params
 from acc_ecu.runtime import run
 from acc_ecu.tick import tick_option
+from acc_ecu.xcp.port import XcpPort
+from a2l.access import secret, xcp_options
 from dbc import Network
 from dbc.bus import open_bus, resolve
 from embedded_bus.client import node_stats
 from embedded_bus.stats import episodes_json
 from hilbase.cli import bus_options, run_command, user_errors
+from hilbase.errors import UserError
 from hilbase.lifeline import watch_parent
 from hilbase.usage import Usage, write_json
 
@@ -29,24 +32,32 @@ LATE_TICK_S = 0.005  # a tick starting this late is logged with its time (to lin
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds (default: run until killed).")
 @click.option("--stats-out", type=click.Path(dir_okay=False), default=None,
               help="Write tick timing, supervision and bus statistics as JSON here on exit.")
+@click.option("--no-xcp", is_flag=True, help="No XCP slave (it answers on --xcp-cmd-id by default).")
+@xcp_options
 @user_errors
-def main(interface, channel, bitrate, tick_s, params_path, controller, dbc_path, duration, stats_out):
+def main(interface, channel, bitrate, tick_s, params_path, controller, dbc_path, duration, stats_out, no_xcp,
+         xcp_cmd_id, xcp_res_id, xcp_secret_file):
     """Run the ACC ECU: read sensor frames, run the stack every tick, send actuator and status frames."""
     watch_parent()
     usage = Usage()
     params = load_params(params_path, controller)
     network = Network.load(dbc_path)
+    xcp_secret = None if no_xcp else secret(xcp_secret_file, who="ECU")
+    if not no_xcp and any(network.name_of(i) for i in (xcp_cmd_id, xcp_res_id)):
+        raise UserError(f"XCP ids 0x{xcp_cmd_id:X}/0x{xcp_res_id:X} clash with the DBC's frames; choose others")
     bus = open_bus(resolve(interface, channel, bitrate))
     node = EcuNode(network, params, tick_s, design_all_up_front=True)
+    xcp = None if no_xcp else XcpPort(node, xcp_secret, xcp_cmd_id, xcp_res_id)
     try:
-        stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True))
+        stats = run(bus, node, duration, on_ready=lambda: print("ecu ready", flush=True), xcp=xcp)
     finally:
         bus.shutdown()
     summary = stats.summary()
     if stats_out:
         write_json(stats_out, {"tick": summary, "late_ticks": episodes_json(stats.late_episodes(LATE_TICK_S)),
                                "supervision": node.supervision_summary(), "bus": node_stats(bus),
-                               "usage": usage.summary(), "error": stats.error})
+                               "usage": usage.summary(), "error": stats.error,
+                               "xcp": None if xcp is None else xcp.summary()})
     click.echo(f"ecu: {summary['ticks']} ticks, period {summary['period_mean_ms']:.3f} ms, "
                f"jitter p99 {summary['jitter_p99_ms']:.3f} ms, overruns {summary['overruns']}", err=True)
     if stats.error:

@@ -13,6 +13,14 @@ from __future__ import annotations
 from acc_ecu import upper
 from acc_ecu.params import EcuParams
 
+# The parameter tables an upper-controller design reads (tests/test_xcp.py checks acc_ecu/upper against it):
+# a change to one of them needs a new design, a change elsewhere only the next tick.
+DESIGN_TABLES = ("controller", "spacing", "plant", "lqr", "pid", "lqg", "alqg", "mpc", "qlearn", "robust", "limits")
+
+
+def needs_design(old: EcuParams, new: EcuParams) -> bool:
+    return any(getattr(old, t) != getattr(new, t) for t in DESIGN_TABLES)
+
 
 class Designs:
     def __init__(self, params: EcuParams, tick_s: float, all_up_front: bool = False):

@@ -18,6 +18,7 @@ number of ECU ticks as always. SIL passes simulated time, which is the same.
 from __future__ import annotations
 
 import collections
+import dataclasses
 from dataclasses import dataclass
 
 import can
@@ -76,6 +77,17 @@ class EcuNode:
         self.cycle_s = {n: network.cycle_time_s(n) for n in OUTPUT_FRAMES}
         self.next_due_s: dict[str, float] | None = None
         self.last_outputs: EcuOutputs | None = None
+        self.last_inputs: EcuInputs | None = None
+
+    def set_params(self, params: EcuParams, designs=None) -> None:
+        """Run on ``params`` from the next tick (see :meth:`AccStack.set_params`); supervision keeps what it saw."""
+        if params.supervision != self.params.supervision:
+            for m in self.monitors.values():
+                m.retune(params.supervision)
+        self.params = params
+        self.stack.set_params(params, designs)
+        if designs is not None:  # the upper controller restarts on its new design
+            self.state = dataclasses.replace(self.state, design_level=None)
 
     def receive(self, msg: can.Message, now_s: float) -> None:
         """Take one frame: an input goes to its monitor; one of our own ids from someone else is an id conflict."""
@@ -164,7 +176,8 @@ class EcuNode:
 
     def tick(self, now_s: float, stamp: float = 0.0) -> list[can.Message]:
         """Run the stack once; return the output frames due at ``now_s`` (timestamped ``stamp``)."""
-        out, self.state = self.stack.step(self.inputs(now_s), self.state)
+        self.last_inputs = self.inputs(now_s)
+        out, self.state = self.stack.step(self.last_inputs, self.state)
         self.last_outputs = out
         if self.next_due_s is None:
             self.next_due_s = dict.fromkeys(OUTPUT_FRAMES, now_s)

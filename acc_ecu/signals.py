@@ -114,3 +114,5 @@ class EcuOutputs:
     take_over_request: bool = False
     fcw: bool = False
     emergency_brake: bool = False
+    gap_m: float = 0.0            # to the selected target (0: none); not sent, measured over XCP
+    rel_speed_mps: float = 0.0    # lead minus ego (0: no target)

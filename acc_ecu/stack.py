@@ -54,6 +54,14 @@ class AccStack:
         self.lower: LowerController = AccelerationController(params, tick_s)
         self.designs = Designs(params, tick_s, design_all_up_front)
 
+    def set_params(self, params: EcuParams, designs: Designs | None = None) -> None:
+        """Run on ``params`` from the next step (a calibration written while running); the lower controller's
+        state carries over. ``designs``: upper-controller designs made for them, if they changed."""
+        self.params = params
+        self.lower = AccelerationController(params, self.tick_s)
+        if designs is not None:
+            self.designs = designs
+
     def initial_state(self) -> StackState:
         return StackState(lower=self.lower.initial_state())
 
@@ -74,7 +82,9 @@ class AccStack:
         def out(mode: Mode, act: Actuation, a_req: float = 0.0, fcw: bool = False, aeb: bool = False) -> EcuOutputs:
             return EcuOutputs(act.throttle_v, act.throttle_active, act.brake_bar, act.brake_active, mode,
                               target is not None, eng.set_speed_mps, time_gap, a_req, desired_gap,
-                              inp.fault, inp.fault_source, take_over, fcw, aeb)
+                              inp.fault, inp.fault_source, take_over, fcw, aeb,
+                              gap_m=target.gap_m if target is not None else 0.0,
+                              rel_speed_mps=target.rel_speed_mps if target is not None else 0.0)
 
         if faulted:
             # Throttle off at once, the brake ramped out; a car stopped on the hold stays held.

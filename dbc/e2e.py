@@ -142,22 +142,29 @@ class InputMonitor:
     """Supervision of one received message: feed every frame to :meth:`on_frame`, ask :meth:`evaluate` per cycle."""
 
     def __init__(self, name: str, cycle_s: float, params: SupervisionParams = SupervisionParams()):
-        self.name, self.cycle_s, self.p = name, cycle_s, params
-        # a hair over, so that an age of exactly k cycles (sums of float ticks) is not past a k-cycle limit
-        self.late_s = params.late_cycles * cycle_s + 1e-9
-        self.timeout_s = timeout_s(cycle_s, params) + 1e-9
+        self.name, self.cycle_s = name, cycle_s
+        self._window: collections.deque[Check] = collections.deque(maxlen=params.window_frames)
+        self.retune(params)
         self.value: dict[str, float] | None = None  # signals of the last usable frame
         self.value_t_s: float | None = None
         self._counter: int | None = None   # the sequence being followed
         self._counter_t_s = 0.0
         self._sync_left = 0
-        self._window: collections.deque[Check] = collections.deque(maxlen=params.window_frames)
         self._errors = 0
         self._latched = False
         self.last_check: Check | None = None
         self.counts: collections.Counter[Check] = collections.Counter()
         self.validity, self.reason = Validity.MISSING, Reason.MISSING
         self.transitions: list[Transition] = []
+
+    def retune(self, params: SupervisionParams) -> None:
+        """Supervise by these parameters from now on, keeping what was seen (a calibration change while running)."""
+        self.p = params
+        # a hair over, so that an age of exactly k cycles (sums of float ticks) is not past a k-cycle limit
+        self.late_s = params.late_cycles * self.cycle_s + 1e-9
+        self.timeout_s = timeout_s(self.cycle_s, params) + 1e-9
+        if self._window.maxlen != params.window_frames:
+            self._window = collections.deque(self._window, maxlen=params.window_frames)
 
     def on_frame(self, dec: Decoded, now_s: float) -> Check:
         """Check one frame of this message; keep its signals if usable."""

@@ -33,6 +33,8 @@ class ThrottleState(NamedTuple):
     throttle_pct: float = 0.0
     e_prev_mps2: float | None = None
     reference: DelayLagState | None = None
+    kp: float = 0.0   # the gains the fuzzy scheduler chose at the last step (measured over XCP)
+    ki: float = 0.0
 
 
 class ThrottleController:
@@ -60,5 +62,5 @@ class ThrottleController:
         pct = limit(raw, s.throttle_pct, p.rate_pct_per_s * dt, 100.0)
         if (raw - pct) * e > 0.0:  # clipped where the error pushes: integrating would only wind up
             integral = s.integral_pct
-        return pct, ThrottleState(integral, pct, e, ref)
+        return pct, ThrottleState(integral, pct, e, ref, kp, ki)
 
