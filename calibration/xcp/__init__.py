@@ -1,0 +1,1 @@
+"""``acc-hil xcp``: the master side of live calibration and measurement, through pyxcp."""
