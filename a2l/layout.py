@@ -41,6 +41,7 @@ EPK_LENGTH = 32
 CAL_BASE = 0x0001_0000    # segment 0: working page (0, RAM) and reference page (1, flash)
 MEAS_BASE = 0x0002_0000   # measurement RAM
 CAL_SEGMENT, WORKING_PAGE, REFERENCE_PAGE = 0, 0, 1
+MAX_DAQ = 4                   # DAQ lists the ECU's slave can allocate
 ID_TEXT = "acc-hil ACC ECU"   # GET_ID type 0
 A2L_NAME = "acc_ecu"          # GET_ID type 1: the ASAM-MC2 file name without path and extension
 

@@ -24,9 +24,8 @@ from collections.abc import Iterable
 
 from a2l.access import CMD_ID, KEY_LENGTH, RES_ID, SECRET_ENV, SEED_LENGTH
 from a2l.layout import (A2L_NAME, CAL_BASE, CAL_SEGMENT, EPK_ADDRESS, EPK_LENGTH, ID_TEXT, LAYOUT, MEAS_BASE,
-                        REFERENCE_PAGE, WORKING_PAGE, Item, Layout)
+                        MAX_DAQ, REFERENCE_PAGE, WORKING_PAGE, Item, Layout)
 
-_MAX_DAQ = 4          # DAQ lists the slave can allocate (acc_ecu.xcp.daq)
 _TICK_EVENT = 0       # the one event channel: the end of every ECU tick
 # T1 a command, T2 a long one (BUILD_CHECKSUM); T3-T7 time programming and pre-actions, which this ECU has none of.
 _TIMEOUTS_MS = (1000, 2000, 1000, 1000, 1000, 1000, 1000)
@@ -339,12 +338,12 @@ def _xcp(cmd_id: int, res_id: int, tick_s: float, bitrate: int) -> str:
         "    SEED_AND_KEY_EXTERNAL_FUNCTION \"acc_hil_seed_key\"",
         "  /end PROTOCOL_LAYER",
         "  /begin DAQ",
-        f"    DYNAMIC {_MAX_DAQ} 1 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE",
+        f"    DYNAMIC {MAX_DAQ} 1 0 OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE",
         "    IDENTIFICATION_FIELD_TYPE_ABSOLUTE GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE",
         "    7 NO_OVERLOAD_INDICATION",  # 7: a DTO's 8 bytes less the PID
         "    PRESCALER_SUPPORTED",
         "    /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US /end TIMESTAMP_SUPPORTED",
-        f"    /begin EVENT \"tick\" \"tick\" {_TICK_EVENT} DAQ {_MAX_DAQ} {cycle} {unit} 0 /end EVENT",
+        f"    /begin EVENT \"tick\" \"tick\" {_TICK_EVENT} DAQ {MAX_DAQ} {cycle} {unit} 0 /end EVENT",
         "  /end DAQ",
         "  /begin PAG 1 /end PAG",
         "  /begin XCP_ON_CAN",

@@ -17,6 +17,8 @@ from calibration import identify as throttle_id
 from calibration import paramset
 from calibration.compare import DEFAULT_SCENARIOS, NOISE_CHOICES, markdown, run_compare, write
 from calibration.session.cli import calibrate
+from calibration.monitor import monitor_command
+from calibration.xcp.cli import xcp
 from calibration.run import TRACE_FORMATS, RunRequest, default_out_dir, execute
 from calibration.summary import human
 from dbc import Network
@@ -243,6 +245,8 @@ def identify_command(speed_kph, relay_pct, vehicle, tick_s, duration_s, params_p
 
 
 main.add_command(calibrate)
+main.add_command(xcp)
+main.add_command(monitor_command, "monitor")
 
 
 def entry() -> None:

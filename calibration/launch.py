@@ -131,8 +131,9 @@ class RealtimeRun:
     """:meth:`open` (may raise UserError: nothing started yet), then :meth:`run` (never raises for a failed
     child: the outcome says what happened)."""
 
-    def __init__(self, cfg: RealtimeConfig, network: Network):
-        self.cfg, self.network = cfg, network
+    def __init__(self, cfg: RealtimeConfig, network: Network, on_ecu_ready=None):
+        """``on_ecu_ready(spec)``: called once the ECU sends (a tool may attach to the bus from then on)."""
+        self.cfg, self.network, self.on_ecu_ready = cfg, network, on_ecu_ready
         self.lifeline = Lifeline()
         self.children: list[_Child] = []
         self.bus_child: _Child | None = None
@@ -217,6 +218,8 @@ class RealtimeRun:
                 return dead
             if time.monotonic() > deadline:
                 return f"the ECU sent no ACC_STATUS frame within {READY_TIMEOUT_S:.0f} s on {self.spec.describe()}"
+        if self.on_ecu_ready is not None:
+            self.on_ecu_ready(self.spec)
         sim_args = [*common, "--scenario", cfg.scenario, "--truth-out", str(out / "truth.npz"),
                     "--stats-out", str(out / "sim_stats.json")]
         sim_args += ["--vehicle", cfg.vehicle] if cfg.vehicle else []

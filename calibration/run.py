@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sys
 import time
 import zipfile
 from dataclasses import dataclass
@@ -106,7 +107,7 @@ def execute(req: RunRequest) -> RunResult:
         run = launch.RealtimeRun(launch.RealtimeConfig(
             bus=req.bus, scenario=scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
             duration_s=sc.duration_s, params_path=req.params_path, controller=req.controller, vehicle=req.vehicle,
-            no_noise=req.no_noise, dbc_path=req.dbc_path), network)
+            no_noise=req.no_noise, dbc_path=req.dbc_path), network, on_ecu_ready=_announce)
         try:
             run.open()
         except UserError:
@@ -118,6 +119,11 @@ def execute(req: RunRequest) -> RunResult:
         data = _realtime_data(outcome, trace, usage)
         interrupted = outcome.interrupted
     return _finish(req, sc, params.controller, network, data, out, interrupted)
+
+
+def _announce(spec: BusSpec) -> None:
+    """Where another tool attaches once the ECU runs (acc-hil xcp, acc-hil monitor, python-can tools)."""
+    print(f"bus: {' '.join(spec.args())}", file=sys.stderr, flush=True)
 
 
 def scenario_arg(name: str) -> str:

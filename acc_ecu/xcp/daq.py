@@ -14,9 +14,9 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 
+from a2l.layout import MAX_DAQ
 from acc_ecu.xcp.protocol import MAX_DTO, Err, XcpError
 
-MAX_DAQ = 4
 MAX_PID = 0xFB           # absolute ODT numbers 0x00-0xFB; 0xFC-0xFF are the CTO packet ids
 TIMESTAMP_SIZE = 4
 MODE_TIMESTAMP = 0x10

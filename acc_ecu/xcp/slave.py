@@ -22,8 +22,8 @@ import zlib
 from typing import Callable
 
 from a2l.access import KEY_LENGTH, SEED_LENGTH, key_for
-from a2l.layout import CAL_BASE, CAL_SEGMENT, REFERENCE_PAGE
-from acc_ecu.xcp.daq import MAX_DAQ, Daq
+from a2l.layout import CAL_BASE, CAL_SEGMENT, MAX_DAQ, REFERENCE_PAGE
+from acc_ecu.xcp.daq import Daq
 from acc_ecu.xcp.memory import Memory
 from acc_ecu.xcp.protocol import (MAX_BS, MAX_CTO, MAX_DTO, MAX_UPLOAD_BLOCK, PID_ERR, PID_RES, PROTOCOL_VERSION,
                                   TRANSPORT_VERSION, Cmd, Err, Resource, XcpError, CHECKSUM_CRC_32)

@@ -48,8 +48,8 @@ class XcpSession:
     def __init__(self, spec: BusSpec, *, cmd_id: int = CMD_ID, res_id: int = RES_ID, secret_file: str | None = None,
                  timeout_s: float = 1.0, layout: Layout = LAYOUT, policy: Any = None):
         self.spec, self.cmd_id, self.res_id, self.timeout_s = spec, cmd_id, res_id, timeout_s
-        self.layout, self.policy = layout, policy
-        self._secret = secret(secret_file, who="xcp master")
+        self.layout, self.policy, self._secret_file = layout, policy, secret_file
+        self._secret: bytes | None = None   # read once the ECU answers: an absent ECU is the one thing to say
         self.bus: can.BusABC | None = None
         self.master = None
 
@@ -86,6 +86,7 @@ class XcpSession:
             if epk != self.layout.epk:
                 raise UserError(f"the ECU's EPK is '{epk}', this tool's A2L is '{self.layout.epk}': the ECU runs "
                                 f"another build; use the acc-hil it came with")
+            self._secret = secret(self._secret_file, who="xcp master")
             self._call(self.master.cond_unlock, "calpag,daq")
         except BaseException:
             self.close()
