@@ -11,6 +11,8 @@
   2 and 1), a stall detector beside them: faults per run with their causes,
   host stalls, worst gap per frame id, relay latency, CPU per process, tick
   jitter and overruns.
+- XCP (:mod:`benchmarks.xcp`): the ECU's tick with no master, a polling master,
+  DAQ of every measurement, and both (2 runs each; ``--quick``: 1).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import numpy as np
 from acc_ecu.node import EcuNode
 from acc_ecu.params import EcuParams
 from acc_ecu.upper import REGISTRY
-from benchmarks import calibrate
+from benchmarks import calibrate, xcp
 from benchmarks.realtime import campaign
 from calibration.sil import lockstep, run_sil
 from dbc import Network
@@ -110,6 +112,7 @@ def main(argv: list[str]) -> None:
         **{f"ecu_step_{name}": ecu_step(network, 20.0 if quick else 60.0, name) for name in REGISTRY},
         **({} if quick else {"calibrate": calibrate.main([])}),
         "realtime": realtime(quick),
+        "xcp": xcp.main(["--runs", "1" if quick else "2"]),
     }
     for name, r in results.items():
         print(f"{name}:")

@@ -199,3 +199,31 @@ def test_options_reach_the_text():
 def test_same_layout_same_text():
     assert a2l_text() == a2l_text()
     assert f'EPK "{LAYOUT.epk}"' in a2l_text().split("*/")[0]  # the header comment names it
+
+
+def test_the_slave_holds_every_a2l_item_at_its_a2l_address(a2l):
+    """What a calibration tool reads at each address the A2L gives is what the ECU's slave holds there."""
+    import struct as st
+
+    from acc_ecu.params import EcuParams
+    from acc_ecu.xcp.memory import Memory
+    from acc_ecu.xcp.slave import XcpSlave
+    from a2l.access import DEV_SECRET
+    slave = XcpSlave(Memory(LAYOUT, EcuParams()), DEV_SECRET, 0.01, clock_us=lambda: 0)
+    assert slave.handle(bytes([0xFF, 0]))[0][0] == 0xFF   # CONNECT
+    sizes = {"UBYTE": 1, "SLONG": 4, "ULONG": 4, "FLOAT32_IEEE": 4}
+    layouts = {r.name: r.fnc_values.datatype for r in a2l.module.record_layout}
+    defaults = {c.name: c.encode(_field(EcuParams(), c.key)) for c in LAYOUT.characteristics}
+    for c in a2l.module.characteristic:
+        n = sizes[layouts[c.deposit]]
+        answer = slave.handle(bytes([0xF4, n, 0, 0, *st.pack("<I", c.address)]))[0]   # SHORT_UPLOAD
+        assert answer[1:] == defaults[c.name], c.name
+    for m in a2l.module.measurement:
+        answer = slave.handle(bytes([0xF4, sizes[m.datatype], 0, 0, *st.pack("<I", m.ecu_address.address)]))[0]
+        assert answer[0] == 0xFF and len(answer) == 1 + sizes[m.datatype], m.name
+
+
+def _field(obj, key):
+    for k in key:
+        obj = getattr(obj, k)
+    return obj

@@ -84,9 +84,15 @@ def _child(proc: subprocess.Popen, module: str, timeout_s: float = 60.0) -> int:
     raise AssertionError(f"no {module} child")
 
 
-def _running(proc: subprocess.Popen, timeout_s: float = 60.0) -> list[int]:
-    """Wait until the simulator runs (the run is under way) and one more second; the run's children."""
+def _running(proc: subprocess.Popen, out: Path, timeout_s: float = 60.0) -> list[int]:
+    """Wait until the simulator sends (its frames are in the run's trace: the run is under way, however long
+    its start took) and one more second; the run's children."""
     _child(proc, "vehicle_sim", timeout_s)
+    deadline = time.monotonic() + timeout_s
+    vehicle_state = Network.load().frame_id("VEHICLE_STATE")
+    while not any(f.arbitration_id == vehicle_state for f in _frames(out / "trace.blf")):
+        assert time.monotonic() < deadline, "the simulator never sent"
+        time.sleep(0.2)
     time.sleep(1.0)
     return list(_children(proc.pid))
 
@@ -120,7 +126,7 @@ def _frames(path: Path) -> list[can.Message]:
 @pytest.mark.parametrize("victim, name", [("vehicle_sim", "simulator"), ("acc_ecu", "ECU")])
 def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_done(tmp_path, victim, name):
     proc, out = _start(tmp_path, 30.0)
-    children = _running(proc)
+    children = _running(proc, out)
     os.kill(_child(proc, victim), signal.SIGKILL)
     killed = time.time()
     _, err = proc.communicate(timeout=60)
@@ -137,7 +143,7 @@ def test_a_child_killed_mid_run_ends_the_run_within_a_second_and_keeps_what_was_
 
 def test_sigterm_to_the_parent_stops_the_run_as_ctrl_c_does(tmp_path):
     proc, out = _start(tmp_path, 30.0)
-    children = _running(proc)
+    children = _running(proc, out)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
@@ -152,7 +158,7 @@ def test_sigterm_to_the_parent_stops_the_run_as_ctrl_c_does(tmp_path):
 def test_ctrl_c_stops_every_child_and_keeps_trace_and_summary(tmp_path):
     """SIGINT to the foreground process group, as a terminal's Ctrl-C sends it."""
     proc, out = _start(tmp_path, 30.0)
-    children = _running(proc)
+    children = _running(proc, out)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -166,7 +172,7 @@ def test_ctrl_c_stops_every_child_and_keeps_trace_and_summary(tmp_path):
 
 def test_sigkill_of_the_parent_leaves_no_child_and_a_readable_trace(tmp_path):
     proc, out = _start(tmp_path, 30.0)
-    children = _running(proc)
+    children = _running(proc, out)
     time.sleep(2.0)
     assert len(children) == 3  # bus, ECU, simulator
     proc.kill()
@@ -185,7 +191,7 @@ def test_a_whole_machine_stall_is_not_an_input_fault_but_a_stalled_sender_is(tmp
     """SIGSTOP of every process of the run for 100 ms, three times, stalls it as the VM does: no fault.
     Then the simulator alone, for 300 ms: its frames are genuinely missing, and the ECU faults."""
     proc, out = _start(tmp_path, 12.0)
-    everyone = [proc.pid, *_running(proc)]
+    everyone = [proc.pid, *_running(proc, out)]
     for _ in range(3):
         for pid in everyone:
             os.kill(pid, signal.SIGSTOP)
@@ -220,7 +226,7 @@ def _channel(proc: subprocess.Popen) -> str:
 
 def test_a_replayed_frame_and_a_spoofed_brake_beside_the_live_senders_are_detected_and_not_applied(tmp_path):
     proc, out = _start(tmp_path, 12.0)
-    _running(proc)
+    _running(proc, out)
     with can.Bus(interface="embedded", channel=_channel(proc)) as bus:
         captured = None
         while captured is None:  # one VEHICLE_STATE frame off the bus, to replay
@@ -260,7 +266,7 @@ def test_a_replayed_frame_and_a_spoofed_brake_beside_the_live_senders_are_detect
 
 def test_a_flood_starves_lower_ids_while_it_lasts_and_leaves_no_backlog(tmp_path):
     proc, out = _start(tmp_path, 10.0)
-    _running(proc)
+    _running(proc, out)
     with can.Bus(interface="embedded", channel=_channel(proc)) as bus:
         t_start, t_end, n = flood(bus, 1.0)
     proc.communicate(timeout=60)

@@ -321,6 +321,18 @@ def test_cli_read_write_upload_download_page(bench, tmp_path):
     assert r.returncode == 0
 
 
+def test_cli_wrong_secret_is_one_line_and_exit_2(bench, tmp_path):
+    secret = tmp_path / "secret"
+    secret.write_text("not the ECU's\n")
+    r = acc_hil("xcp", "-i", "embedded", "-c", bench.address, "--xcp-secret-file", str(secret), "write",
+                "switching.t_safety", "1.3")
+    assert r.returncode == 2 and r.stderr.strip() == (
+        "error: the ECU refused the key: the master's XCP secret is not the ECU's "
+        "(ACC_HIL_XCP_SECRET or --xcp-secret-file on both sides)"), r.stderr
+    with XcpSession(bench.spec) as s:
+        assert s.read(["switching.t_safety"])["switching.t_safety"] == 1.12   # nothing written
+
+
 def test_cli_no_ecu_is_one_line_and_exit_2(tmp_path):
     b = Bench()   # a bus with no ECU on it
     try:
@@ -461,3 +473,13 @@ def test_daq_at_the_tick_matches_what_the_ecu_sent(closed_loop, network):
         assert row[2] == pytest.approx(s["DesiredGap"], abs=0.051)
         matched += 1
     assert matched >= 240   # ACC_STATUS every 20 ms: about 250 in 5 s
+
+
+def test_the_xcp_dbc_names_the_frames_and_keeps_clear_of_the_network():
+    import cantools
+    from dbc import DEFAULT_DBC
+    db = cantools.database.load_file(Path(DEFAULT_DBC).with_name("xcp.dbc"), strict=True)
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert ids == {"XCP_CMD": CMD_ID, "XCP_RES": RES_ID}
+    assert not {CMD_ID, RES_ID} & {m.frame_id for m in Network.load().db.messages}
+    assert {int(v) for v in db.get_message_by_name("XCP_CMD").signals[0].choices} == {int(c) for c in Cmd}

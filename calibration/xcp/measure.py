@@ -69,10 +69,8 @@ def check_output(path: Path) -> None:
         raise UserError(f"{path.parent}: no such directory")
 
 
-def measure(session_kwargs: dict, layout: Layout, names: list[str], duration_s: float, prescaler: int = 1,
-            progress=None) -> tuple[np.ndarray, np.ndarray, list[Item], str | None]:
-    """Measure ``names`` at every ``prescaler``-th tick for ``duration_s`` (until Ctrl-C: then what came so far).
-    (ECU times in s, samples x names, the items, 'interrupted' or None)."""
+def daq_policy(layout: Layout, names: list[str], prescaler: int = 1):
+    """A pyxcp DAQ policy for one list of ``names`` at the tick event, which keeps every sample; and the items."""
     from pyxcp.daq_stim import DaqList
 
     try:
@@ -81,7 +79,14 @@ def measure(session_kwargs: dict, layout: Layout, names: list[str], duration_s: 
         raise UserError(e.args[0]) from None
     daq = DaqList(name="acc_hil", event_num=0, stim=False, enable_timestamps=True, priority=0, prescaler=prescaler,
                   measurements=[(i.name, i.address, 0, _PYXCP_TYPE[i.kind]) for i in items])
-    policy = _policy_class()([daq], [i.name for i in items])
+    return _policy_class()([daq], [i.name for i in items]), items
+
+
+def measure(session_kwargs: dict, layout: Layout, names: list[str], duration_s: float, prescaler: int = 1,
+            progress=None) -> tuple[np.ndarray, np.ndarray, list[Item], str | None]:
+    """Measure ``names`` at every ``prescaler``-th tick for ``duration_s`` (until Ctrl-C: then what came so far).
+    (ECU times in s, samples x names, the items, 'interrupted' or None)."""
+    policy, items = daq_policy(layout, names, prescaler)
     interrupted = None
     with XcpSession(policy=policy, **session_kwargs) as s:
         s._call(policy.setup, what="DAQ set-up")
