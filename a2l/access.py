@@ -35,9 +35,9 @@ SECRET_ENV = "ACC_HIL_XCP_SECRET"
 _warned = False
 
 
-def check_id(name: str, can_id: int) -> int:
+def check_id(text: str, can_id: int) -> int:
     if not 0 <= can_id <= 0x7FF:
-        raise UserError(f"{name} 0x{can_id:X} is not an 11-bit CAN id (0x000-0x7FF)")
+        raise UserError(f"{text} is not an 11-bit CAN id (0x000-0x7FF)")
     return can_id
 
 
@@ -70,9 +70,11 @@ def key_for(secret_bytes: bytes, resource: int, seed: bytes) -> bytes:
 
 def _can_id(_ctx, param, value: str) -> int:
     try:
-        return check_id(param.name, int(value, 0))
+        return check_id(value, int(value, 0))
     except ValueError:
         raise click.BadParameter(f"'{value}' is not a CAN id (e.g. 0x6F0)") from None
+    except UserError as e:
+        raise click.BadParameter(str(e)) from None
 
 
 def xcp_options(f):

@@ -35,6 +35,7 @@ import numpy as np
 from acc_ecu.params import EcuParams
 from acc_ecu.signals import FaultReason, FaultSource, Mode
 from acc_ecu.upper import REGISTRY
+from hilbase.errors import UserError
 
 EPK_ADDRESS = 0x0000_1000
 EPK_LENGTH = 32
@@ -48,6 +49,16 @@ A2L_NAME = "acc_ecu"          # GET_ID type 1: the ASAM-MC2 file name without pa
 # struct code, A2L datatype, size
 _TYPES = {"f32": ("<f", "FLOAT32_IEEE", 4), "i32": ("<i", "SLONG", 4), "u32": ("<I", "ULONG", 4),
           "u8": ("<B", "UBYTE", 1)}
+
+
+def event_cycle(tick_s: float) -> tuple[int, int]:
+    """(TIME_CYCLE, TIME_UNIT) of a DAQ event every ``tick_s``: in ms if whole ms fit a byte, else the coarsest
+    finer unit, else a coarser one. TIME_UNIT n is 10^n ns."""
+    for unit in (6, 5, 4, 3, 2, 1, 0, 7, 8, 9):
+        cycle = tick_s * 10 ** (9 - unit)
+        if 1 <= round(cycle) <= 255 and math.isclose(cycle, round(cycle), rel_tol=1e-9):
+            return round(cycle), unit
+    raise ValueError(f"a tick of {tick_s} s is no whole number (1-255) of an XCP time unit")
 
 
 def f32_value(x: float) -> float:
@@ -244,20 +255,20 @@ class Layout:
         self.epk = f"acc-hil {hashlib.sha256(shape.encode()).hexdigest()[:16]}"
 
     def item(self, name: str) -> Item:
-        """The characteristic or measurement of that name, or KeyError with the closest names."""
+        """The characteristic or measurement of that name, or a UserError naming the closest ones."""
         try:
             return self.by_name[name]
         except KeyError:
             import difflib
             near = difflib.get_close_matches(name, self.by_name, n=3)
-            raise KeyError(f"'{name}' is neither a parameter nor a measurement of this ECU"
+            raise UserError(f"'{name}' is neither a parameter nor a measurement of this ECU"
                            + (f"; did you mean {', '.join(near)}?" if near else
                               " (see 'acc-hil params' and 'acc-hil xcp list')")) from None
 
     def characteristic(self, name: str) -> Characteristic:
         item = self.item(name)
         if not isinstance(item, Characteristic):
-            raise KeyError(f"'{name}' is a measurement, not a parameter: it cannot be written")
+            raise UserError(f"'{name}' is a measurement, not a parameter: it cannot be written")
         return item
 
     def page_of(self, params: EcuParams) -> bytearray:

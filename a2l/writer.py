@@ -18,13 +18,12 @@ build a file with).
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable
 
 from a2l.access import CMD_ID, KEY_LENGTH, RES_ID, SECRET_ENV, SEED_LENGTH
 from a2l.layout import (A2L_NAME, CAL_BASE, CAL_SEGMENT, EPK_ADDRESS, EPK_LENGTH, ID_TEXT, LAYOUT, MEAS_BASE,
-                        MAX_DAQ, REFERENCE_PAGE, WORKING_PAGE, Item, Layout)
+                        MAX_DAQ, REFERENCE_PAGE, WORKING_PAGE, Item, Layout, event_cycle)
 
 _TICK_EVENT = 0       # the one event channel: the end of every ECU tick
 # T1 a command, T2 a long one (BUILD_CHECKSUM); T3-T7 time programming and pre-actions, which this ECU has none of.
@@ -269,7 +268,8 @@ def a2l_text(layout: Layout = LAYOUT, *, cmd_id: int = CMD_ID, res_id: int = RES
     conversion, conversions = _conversions(items)
     body = [
         _XCP_AML,
-        # Intel byte order, as CONNECT reports it; packed, as the layout lays values out.
+        # Intel byte order, as CONNECT reports it; ALIGNMENT 1: no alignment is required (the layout aligns each
+        # value to its size anyway).
         "/begin MOD_COMMON \"\"\n  BYTE_ORDER MSB_LAST\n" + "".join(
             f"  ALIGNMENT_{t} 1\n" for t in ("BYTE", "WORD", "LONG", "INT64", "FLOAT16_IEEE", "FLOAT32_IEEE",
                                             "FLOAT64_IEEE")) + "/end MOD_COMMON",
@@ -323,7 +323,7 @@ def _mod_par(layout: Layout) -> str:
 
 
 def _xcp(cmd_id: int, res_id: int, tick_s: float, bitrate: int) -> str:
-    cycle, unit = _event_cycle(tick_s)
+    cycle, unit = event_cycle(tick_s)
     return "\n".join([
         "/begin IF_DATA XCP",
         "  /begin PROTOCOL_LAYER",
@@ -355,16 +355,6 @@ def _xcp(cmd_id: int, res_id: int, tick_s: float, bitrate: int) -> str:
         "  /end XCP_ON_CAN",
         "/end IF_DATA",
     ])
-
-
-def _event_cycle(tick_s: float) -> tuple[int, int]:
-    """(TIME_CYCLE, TIME_UNIT) of a DAQ event every ``tick_s``: in ms if whole ms fit a byte, else the coarsest
-    finer unit, else a coarser one. TIME_UNIT n is 10^n ns."""
-    for unit in (6, 5, 4, 3, 2, 1, 0, 7, 8, 9):
-        cycle = tick_s * 10 ** (9 - unit)
-        if 1 <= round(cycle) <= 255 and math.isclose(cycle, round(cycle), rel_tol=1e-9):
-            return round(cycle), unit
-    raise ValueError(f"a tick of {tick_s} s is no whole number (1-255) of an XCP time unit")
 
 
 def _conversions(items: Iterable[Item]) -> tuple[dict[str, str], list[str]]:

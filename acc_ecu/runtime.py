@@ -39,8 +39,7 @@ def run(bus: can.BusABC, node: EcuNode, duration_s: float | None = None,
             ticks += 1
             while (msg := bus.recv(0.0)) is not None:
                 if xcp is not None and xcp.accepts(msg):
-                    for frame in xcp.handle(msg, time.time()):
-                        bus.send(frame)
+                    xcp.send(bus, xcp.handle(msg, time.time()))
                 else:
                     node.receive(msg, now)
             if xcp is not None:
@@ -49,8 +48,7 @@ def run(bus: can.BusABC, node: EcuNode, duration_s: float | None = None,
             for frame in node.tick(now, stamp):
                 bus.send(frame)
             if xcp is not None:
-                for frame in xcp.after_tick(stamp):
-                    bus.send(frame)
+                xcp.send(bus, xcp.after_tick(stamp))
     except can.CanError as e:  # the bus went away: stop, and still report
         ticker.stats.error = str(e)
     return ticker.stats

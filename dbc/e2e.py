@@ -165,6 +165,11 @@ class InputMonitor:
         self.timeout_s = timeout_s(self.cycle_s, params) + 1e-9
         if self._window.maxlen != params.window_frames:
             self._window = collections.deque(self._window, maxlen=params.window_frames)
+            self._errors = sum(1 for c in self._window if c.error)
+            if self._errors > params.max_window_errors:
+                self._latched = True
+            elif self._errors == 0 and len(self._window) == self._window.maxlen:
+                self._latched = False
 
     def on_frame(self, dec: Decoded, now_s: float) -> Check:
         """Check one frame of this message; keep its signals if usable."""

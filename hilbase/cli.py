@@ -22,14 +22,15 @@ def bus_options(f):
 
 
 def user_errors(f):
-    """Print a UserError as one line on stderr and exit 2, without a traceback."""
+    """Print a UserError as one line on stderr and exit 2 (1 for :class:`~hilbase.errors.Lost`), without a
+    traceback."""
     @functools.wraps(f)
     def wrapper(*args, **kwargs):
         try:
             return f(*args, **kwargs)
         except UserError as e:
             click.echo(f"error: {e}", err=True)
-            sys.exit(2)
+            sys.exit(getattr(e, "exit_status", 2))
     return wrapper
 
 

@@ -33,8 +33,8 @@ class ThrottleState(NamedTuple):
     throttle_pct: float = 0.0
     e_prev_mps2: float | None = None
     reference: DelayLagState | None = None
-    kp: float = 0.0   # the gains the fuzzy scheduler chose at the last step (measured over XCP)
-    ki: float = 0.0
+    kp_pct_per_mps2: float = 0.0     # the gains the fuzzy scheduler chose at the last step (measured over XCP)
+    ki_pct_per_mps2s: float = 0.0
 
 
 class ThrottleController:

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from a2l.layout import MAX_DAQ
 from acc_ecu.xcp.protocol import MAX_DTO, Err, XcpError
 
-MAX_PID = 0xFB           # absolute ODT numbers 0x00-0xFB; 0xFC-0xFF are the CTO packet ids
+MAX_ODTS = 48            # ODTs over all lists: 48 frames a tick is about 60 % of a 500 kbit/s bus at 10 ms
+                         # (absolute ODT numbers could go to 0xFB; more would block the tick on the bus)
 TIMESTAMP_SIZE = 4
 MODE_TIMESTAMP = 0x10
 MODE_PID_OFF = 0x20
@@ -75,9 +76,10 @@ class Daq:
         if self._stage not in ("daq", "odt"):
             raise XcpError(Err.SEQUENCE, "ALLOC_ODT before ALLOC_DAQ or after ALLOC_ODT_ENTRY")
         d = self._list(n)
-        if sum(len(x.odts) for x in self.lists) - len(d.odts) + count > MAX_PID + 1:
-            raise XcpError(Err.MEMORY_OVERFLOW, f"at most {MAX_PID + 1} ODTs")
+        if sum(len(x.odts) for x in self.lists) - len(d.odts) + count > MAX_ODTS:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"at most {MAX_ODTS} ODTs in all")
         d.odts = [[] for _ in range(count)]
+        self.ptr = None
         pid = 0
         for x in self.lists:
             x.first_pid, pid = pid, pid + len(x.odts)
@@ -93,6 +95,7 @@ class Daq:
         if count > MAX_DTO - 1:
             raise XcpError(Err.MEMORY_OVERFLOW, f"at most {MAX_DTO - 1} entries per ODT")
         d.odts[odt] = [(0, 0)] * count
+        self.ptr = None
         self._stage = "entry"
 
     def set_ptr(self, n: int, odt: int, entry: int) -> None:
@@ -110,9 +113,11 @@ class Daq:
             raise XcpError(Err.OUT_OF_RANGE, "entries are 1-7 whole bytes at address extension 0")
         self._readable(address, size)
         n, odt, entry = self.ptr
-        entries = self.lists[n].odts[odt]
-        if sum(s for _, s in entries) - entries[entry][1] + size > MAX_DTO - 1:
-            raise XcpError(Err.DAQ_CONFIG, f"ODT {odt} of DAQ list {n} would exceed {MAX_DTO - 1} bytes")
+        d = self.lists[n]
+        entries = d.odts[odt]
+        room = _room(d, odt)
+        if sum(s for _, s in entries) - entries[entry][1] + size > room:
+            raise XcpError(Err.DAQ_CONFIG, f"ODT {odt} of DAQ list {n} holds {room} bytes")
         entries[entry] = (address, size)
         self.ptr = (n, odt, entry + 1) if entry + 1 < len(entries) else None
 
@@ -124,9 +129,6 @@ class Daq:
             raise XcpError(Err.OUT_OF_RANGE, f"no event channel {event} (the ECU has one: 0, the tick)")
         if prescaler < 1 or mode & (MODE_PID_OFF | MODE_DIRECTION_STIM):
             raise XcpError(Err.MODE_NOT_VALID, "prescaler >= 1; no PID_OFF, no STIM")
-        if mode & MODE_TIMESTAMP and d.odts and sum(s for _, s in d.odts[0]) > MAX_DTO - 1 - TIMESTAMP_SIZE:
-            raise XcpError(Err.DAQ_CONFIG, f"the first ODT leaves {MAX_DTO - 1 - TIMESTAMP_SIZE} bytes beside "
-                                           "the timestamp")
         d.mode, d.event, d.prescaler, d.priority = mode, event, prescaler, priority
 
     def current_mode(self, n: int) -> bytes:
@@ -139,8 +141,8 @@ class Daq:
         d = self._list(n)
         if mode not in (0, 1, 2):
             raise XcpError(Err.MODE_NOT_VALID, f"START_STOP_DAQ_LIST mode {mode}")
-        if mode == 1 and not d.odts:
-            raise XcpError(Err.DAQ_CONFIG, f"DAQ list {n} has no ODT")
+        if mode in (1, 2):
+            _check_fits(d, n)
         if mode == 0:
             d.running = d.selected = False
         elif mode == 1:
@@ -154,6 +156,10 @@ class Daq:
             for d in self.lists:
                 d.running = d.selected = False
         elif mode in (1, 2):
+            if mode == 1:
+                for n, d in enumerate(self.lists):
+                    if d.selected:
+                        _check_fits(d, n)
             for d in self.lists:
                 if d.selected:
                     d.running, d.selected, d._count = mode == 1, False, 0
@@ -176,3 +182,17 @@ class Daq:
                     head += struct.pack("<I", timestamp_us & 0xFFFF_FFFF)
                 out.append(head + b"".join(self._readable(a, s) for a, s in entries if s))
         return out
+
+
+def _room(d: DaqList, odt: int) -> int:
+    """Payload bytes ODT ``odt`` of ``d`` holds: a frame less its PID, and the first less the timestamp."""
+    return MAX_DTO - 1 - (TIMESTAMP_SIZE if odt == 0 and d.mode & MODE_TIMESTAMP else 0)
+
+
+def _check_fits(d: DaqList, n: int) -> None:
+    """A list is started only if it has ODTs and every DTO it will send fits a CAN frame (mode set last)."""
+    if not d.odts:
+        raise XcpError(Err.DAQ_CONFIG, f"DAQ list {n} has no ODT")
+    for i, entries in enumerate(d.odts):
+        if sum(s for _, s in entries) > _room(d, i):
+            raise XcpError(Err.DAQ_CONFIG, f"ODT {i} of DAQ list {n} holds {_room(d, i)} bytes with this mode")

@@ -40,8 +40,8 @@ class _Redesign(threading.Thread):
     def run(self) -> None:
         try:
             self.designs = Designs(self.params, self.tick_s, all_up_front=True)
-        except Exception as e:  # a design that fails (it should not: the values are range-checked) keeps the old
-            self.error = e
+        except Exception as e:  # a design that fails (the values are range-checked, but a solver may still give
+            self.error = e      # up): the ECU keeps the designs it has, and says so
 
 
 class XcpPort:
@@ -54,11 +54,21 @@ class XcpPort:
         self._version = self.memory.version
         self._designed = node.params          # the parameter set the running designs were made for
         self._redesign: _Redesign | None = None
+        self._failed: EcuParams | None = None  # a set whose design failed: not tried again until it changes
         self._switch_interval = sys.getswitchinterval()
-        self.commands = self.errors = 0
+        self.commands = self.errors = self.dropped = 0
 
     def _clock_us(self) -> int:
         return round(self.ticks * self.node.tick_s * 1e6)
+
+    def send(self, bus: can.BusABC, frames: list[can.Message]) -> None:
+        """Send XCP frames; one the bus refuses (a full transmit queue) is dropped and counted: calibration
+        traffic never stops the ECU."""
+        for frame in frames:
+            try:
+                bus.send(frame, timeout=0.0)
+            except can.CanError:
+                self.dropped += 1
 
     def accepts(self, msg: can.Message) -> bool:
         return msg.arbitration_id == self.cmd_id and not msg.is_extended_id
@@ -77,19 +87,21 @@ class XcpPort:
         if r is not None and not r.is_alive():
             self._redesign = None
             sys.setswitchinterval(self._switch_interval)
-            if r.designs is not None:
-                self._designed = r.params
-                if r.params is node.params:   # still what the ECU should run on
-                    node.set_params(node.params, r.designs)
+            if r.designs is None:
+                self._failed = r.params
+                print(f"error: xcp: the design for the written parameters failed, the ECU keeps its previous "
+                      f"design: {r.error}", file=sys.stderr, flush=True)
+            elif not needs_design(r.params, node.params):   # made for what the ECU should run on now
+                self._designed = node.params
+                node.set_params(node.params, r.designs)
         if self.memory.version != self._version:
             self._version = self.memory.version
             node.set_params(self.memory.ecu_params())
-        if self._redesign is None and node.params is not self._designed and needs_design(self._designed, node.params):
+        if self._redesign is None and needs_design(self._designed, node.params) and (
+                self._failed is None or needs_design(self._failed, node.params)):
             self._redesign = _Redesign(node.params, node.tick_s)
             sys.setswitchinterval(DESIGN_SWITCH_INTERVAL_S)
             self._redesign.start()
-        elif self._redesign is None:
-            self._designed = node.params
 
     def after_tick(self, stamp: float) -> list[can.Message]:
         self.probe.fill(self.node, self.ticks, self.memory.ecu_page)
@@ -100,4 +112,5 @@ class XcpPort:
     def summary(self) -> dict:
         """For the ECU's statistics: commands answered, errors among the answers, the page it ran on."""
         return {"commands": self.commands, "errors": self.errors, "ecu_page": self.memory.ecu_page,
-                "redesigning": self._redesign is not None}
+                "redesigning": self._redesign is not None, "design_failed": self._failed is not None,
+                "frames_dropped": self.dropped}

@@ -16,7 +16,7 @@ from dbc.e2e import Check
 _Getter = Callable[[EcuNode], float | int]
 
 
-def _kp(node: EcuNode, gain: str) -> float:
+def _gain(node: EcuNode, gain: str) -> float:
     lower = node.state.lower
     return getattr(lower.throttle, gain) if lower is not None else 0.0
 
@@ -45,8 +45,8 @@ GETTERS: dict[str, _Getter] = {
     "throttle_active": lambda n: int(n.last_outputs.throttle_active),
     "brake_bar": lambda n: n.last_outputs.brake_bar,
     "brake_active": lambda n: int(n.last_outputs.brake_active),
-    "fuzzy_kp": lambda n: _kp(n, "kp"),
-    "fuzzy_ki": lambda n: _kp(n, "ki"),
+    "fuzzy_kp": lambda n: _gain(n, "kp_pct_per_mps2"),
+    "fuzzy_ki": lambda n: _gain(n, "ki_pct_per_mps2s"),
     "fcw": lambda n: int(n.last_outputs.fcw),
     "aeb": lambda n: int(n.last_outputs.emergency_brake),
     "fault_reason": lambda n: int(n.last_outputs.fault),

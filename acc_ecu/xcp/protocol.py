@@ -77,8 +77,7 @@ class Resource(enum.IntFlag):
     PGM = 0x10
 
 
-PID_RES, PID_ERR, PID_EV = 0xFF, 0xFE, 0xFD
-EV_SESSION_TERMINATED = 0x07
+PID_RES, PID_ERR = 0xFF, 0xFE
 CHECKSUM_CRC_32 = 0x09
 MAX_BS = 255     # DOWNLOAD_NEXT frames a master may send in one block
 MAX_UPLOAD_BLOCK = 255  # elements one UPLOAD may ask for (slave block mode)

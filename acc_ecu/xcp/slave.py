@@ -22,7 +22,7 @@ import zlib
 from typing import Callable
 
 from a2l.access import KEY_LENGTH, SEED_LENGTH, key_for
-from a2l.layout import CAL_BASE, CAL_SEGMENT, MAX_DAQ, REFERENCE_PAGE
+from a2l.layout import CAL_BASE, CAL_SEGMENT, MAX_DAQ, REFERENCE_PAGE, event_cycle
 from acc_ecu.xcp.daq import Daq
 from acc_ecu.xcp.memory import Memory
 from acc_ecu.xcp.protocol import (MAX_BS, MAX_CTO, MAX_DTO, MAX_UPLOAD_BLOCK, PID_ERR, PID_RES, PROTOCOL_VERSION,
@@ -35,7 +35,6 @@ COMM_MODE_OPTIONAL = 0x01       # MASTER_BLOCK_MODE
 DAQ_PROPERTIES = 0x01 | 0x02 | 0x10   # dynamic, prescaler, timestamps
 TIMESTAMP_MODE = 0x34                 # 4 bytes, selectable per list, unit 1 µs
 EVENT_PROPERTIES = 0x40 | 0x04        # consistency per DAQ list, DAQ direction
-EVENT_UNIT_1MS = 6
 MAX_CHECKSUM_BLOCK = 0x10000
 
 
@@ -48,7 +47,7 @@ class XcpSlave:
                  random_bytes: Callable[[int], bytes] = os.urandom):
         self.memory, self._secret, self._clock_us, self._random = memory, secret, clock_us, random_bytes
         self.daq = Daq(memory.read)
-        self._cycle_ms = max(1, round(tick_s * 1e3))
+        self._cycle, self._cycle_unit = event_cycle(tick_s)
         self.connected = False
         self._reset()
         self._handlers: dict[int, Callable[[bytes], list[bytes]]] = {
@@ -82,7 +81,7 @@ class XcpSlave:
         self.locked = PROTECTED
         self.mta: int | None = None
         self._seed: tuple[int, bytes] | None = None
-        self._block: tuple[int, int, bytearray] | None = None   # master block: (address, elements left, data)
+        self._block: tuple[int, bytearray] | None = None   # master block mode: (bytes still to come, data)
         self.daq.free()
 
     def handle(self, data: bytes) -> list[bytes]:
@@ -98,6 +97,9 @@ class XcpSlave:
             return handler(data)
         except XcpError as e:
             return [bytes((PID_ERR, e.code, *e.extra))]
+        except Exception:  # a bug of ours must not stop the ECU: the master hears ERR_GENERIC
+            self._block = None
+            return [bytes((PID_ERR, Err.GENERIC))]
 
     def event(self) -> list[bytes]:
         """The tick's event: the DTOs of every running DAQ list."""
@@ -109,8 +111,11 @@ class XcpSlave:
         mode, = _args(d, "<B")
         if mode not in (0, 1):
             raise XcpError(Err.OUT_OF_RANGE, f"CONNECT mode {mode}")
-        self.connected = True
-        self._reset()
+        if self.connected:   # another CONNECT (a second master): locked again, a running measurement goes on
+            self.locked, self.mta, self._seed, self._block = PROTECTED, None, None, None
+        else:
+            self.connected = True
+            self._reset()
         return [struct.pack("<BBBBHBB", PID_RES, PROTECTED, COMM_MODE_BASIC, MAX_CTO, MAX_DTO, PROTOCOL_VERSION,
                             TRANSPORT_VERSION)]
 
@@ -225,14 +230,14 @@ class XcpSlave:
         if n <= DOWNLOAD_PAYLOAD:
             return self._write(chunk)
         self._take_mta(0)
-        self._block = (self.mta, n - len(chunk), bytearray(chunk))
+        self._block = (n - len(chunk), bytearray(chunk))
         return []   # master block mode: the answer comes with the last DOWNLOAD_NEXT
 
     def _download_next(self, d: bytes) -> list[bytes]:
         n, = _args(d, "<B")
         if self._block is None:
             raise XcpError(Err.SEQUENCE, "DOWNLOAD_NEXT without a DOWNLOAD block")
-        address, left, data = self._block
+        left, data = self._block
         if n != left:
             self._block = None
             raise XcpError(Err.SEQUENCE, f"DOWNLOAD_NEXT says {n} bytes left, {left} are", extra=(left,))
@@ -242,7 +247,7 @@ class XcpSlave:
             self._block = None
             raise XcpError(Err.CMD_SYNTAX, "DOWNLOAD_NEXT frame shorter than its data")
         if n > DOWNLOAD_PAYLOAD:
-            self._block = (address, n - len(chunk), data)
+            self._block = (n - len(chunk), data)
             return []
         self._block = None
         return self._write(bytes(data))
@@ -318,7 +323,7 @@ class XcpSlave:
         if channel != 0:
             raise XcpError(Err.OUT_OF_RANGE, f"no event channel {channel}")
         self.mta, length = self.memory.event_name()
-        return [_ok(EVENT_PROPERTIES, MAX_DAQ, length, self._cycle_ms, EVENT_UNIT_1MS, 0)]
+        return [_ok(EVENT_PROPERTIES, MAX_DAQ, length, self._cycle, self._cycle_unit, 0)]
 
     def _daq_clock(self, _d: bytes) -> list[bytes]:
         return [struct.pack("<BBBBI", PID_RES, 0, 0, 0, self._clock_us() & 0xFFFF_FFFF)]

@@ -15,6 +15,7 @@ import contextlib
 import signal
 import threading
 import time
+from pathlib import Path
 
 import click
 from rich.console import Console
@@ -63,6 +64,9 @@ def monitor_command(interface, channel, bitrate, dbc_path, refresh_hz, duration,
     """
     if not xcp and (param_names or step is not None or log_path or xcp_secret_file):
         raise UserError("--param, --step, --log and --xcp-secret-file go with --xcp")
+    for path in (json_out, log_path):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise UserError(f"{Path(path).parent}: no such directory")
     spec = resolve(interface, channel, bitrate)
     network = Network.load(dbc_path)
     offered = offer(param_names or DEFAULT_PARAMS, step) if xcp else []

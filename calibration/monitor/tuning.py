@@ -42,10 +42,7 @@ def offer(names: tuple[str, ...], step: float | None) -> list[Offered]:
     or a value that is not a number."""
     out = []
     for name in dict.fromkeys(names):
-        try:
-            c = LAYOUT.characteristic(name)
-        except KeyError as e:
-            raise UserError(e.args[0]) from None
+        c = LAYOUT.characteristic(name)
         if c.pytype not in (float, int):
             raise UserError(f"'{name}' is one of {', '.join(c.choices)}: only numbers can be stepped")
         lo, hi = c.limits()

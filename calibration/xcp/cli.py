@@ -68,6 +68,8 @@ def a2l_command(ctx, tick_s, output):
                     bitrate=o["bus"][2] or 500_000)
     if output is None:
         sys.stdout.buffer.write(text.encode("latin-1"))
+    elif not output.parent.is_dir():
+        raise UserError(f"{output.parent}: no such directory")
     else:
         write_text(output, text)
         click.echo(f"wrote {output}", err=True)
@@ -92,17 +94,10 @@ def list_command():
 def read_command(ctx, names, as_json):
     """Read parameters (the page XCP accesses) and measurements from the running ECU."""
     for n in names:
-        _item(n)
+        LAYOUT.item(n)
     with _session(ctx) as s:
         values = s.read(list(names))
     click.echo(json.dumps(values) if as_json else "\n".join(_shown(n, v) for n, v in values.items()))
-
-
-def _item(name: str):
-    try:
-        return LAYOUT.item(name)
-    except KeyError as e:
-        raise UserError(e.args[0]) from None
 
 
 @xcp.command("write")
@@ -112,7 +107,7 @@ def _item(name: str):
 @user_errors
 def write_command(ctx, name, value):
     """Write one parameter into the ECU's working page; it acts from the ECU's next tick."""
-    _item(name)
+    LAYOUT.item(name)
     with _session(ctx) as s:
         was = s.read([name])[name]
         now = s.write(name, value)
@@ -182,7 +177,7 @@ def measure_command(ctx, names, duration_s, output, prescaler):
 
     measuring.check_output(output)
     for n in names:
-        _item(n)
+        LAYOUT.item(n)
     with tqdm(total=duration_s, unit="s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{remaining}]",
               file=sys.stderr, disable=None) as bar:
         def progress(t_s: float) -> None:
@@ -192,6 +187,12 @@ def measure_command(ctx, names, duration_s, output, prescaler):
                                                             prescaler, progress)
     measuring.write(output, times, rows, items)
     span = f", {times[-1] - times[0]:.2f} s of ECU time" if len(times) > 1 else ""
-    click.echo(f"{'interrupted: ' if interrupted else ''}wrote {output}: {len(times)} samples of "
-               f"{len(items)} values{span}")
-    return 130 if interrupted else 0
+    done = f"wrote {output}: {len(times)} samples of {len(items)} values{span}"
+    if interrupted is None:
+        click.echo(done)
+        return 0
+    if interrupted == "Ctrl-C":
+        click.echo(f"interrupted (Ctrl-C): {done}")
+        return 130
+    click.echo(f"error: {interrupted}; {done}", err=True)
+    return 1

@@ -73,10 +73,7 @@ def daq_policy(layout: Layout, names: list[str], prescaler: int = 1):
     """A pyxcp DAQ policy for one list of ``names`` at the tick event, which keeps every sample; and the items."""
     from pyxcp.daq_stim import DaqList
 
-    try:
-        items = [layout.item(n) for n in names]
-    except KeyError as e:
-        raise UserError(e.args[0]) from None
+    items = [layout.item(n) for n in names]
     daq = DaqList(name="acc_hil", event_num=0, stim=False, enable_timestamps=True, priority=0, prescaler=prescaler,
                   measurements=[(i.name, i.address, 0, _PYXCP_TYPE[i.kind]) for i in items])
     return _policy_class()([daq], [i.name for i in items]), items
@@ -85,7 +82,7 @@ def daq_policy(layout: Layout, names: list[str], prescaler: int = 1):
 def measure(session_kwargs: dict, layout: Layout, names: list[str], duration_s: float, prescaler: int = 1,
             progress=None) -> tuple[np.ndarray, np.ndarray, list[Item], str | None]:
     """Measure ``names`` at every ``prescaler``-th tick for ``duration_s`` (until Ctrl-C: then what came so far).
-    (ECU times in s, samples x names, the items, 'interrupted' or None)."""
+    (ECU times in s, samples x names, the items, why it stopped early or None: "Ctrl-C", or the lost ECU or bus)."""
     policy, items = daq_policy(layout, names, prescaler)
     interrupted = None
     with XcpSession(policy=policy, **session_kwargs) as s:
@@ -98,10 +95,12 @@ def measure(session_kwargs: dict, layout: Layout, names: list[str], duration_s: 
                 if progress is not None:
                     progress(min(duration_s, time.monotonic() - t0))
         except KeyboardInterrupt:
-            interrupted = "interrupted (Ctrl-C)"
+            interrupted = "Ctrl-C"
             signals.signal(signals.SIGINT, signals.SIG_IGN)  # a second Ctrl-C must not cut the stop short
         try:
             s._call(policy.stop, what="DAQ stop")
+        except UserError as e:   # the ECU or the bus went away: what was measured is still worth keeping
+            interrupted = str(e)
         finally:
             signals.signal(signals.SIGINT, signals.default_int_handler)
     times, rows = policy.snapshot()

@@ -11,6 +11,7 @@ silence becomes one :class:`~hilbase.errors.UserError` line saying what to do.
 from __future__ import annotations
 
 import logging
+import struct
 from typing import Any
 
 import can
@@ -19,12 +20,13 @@ from a2l.access import CMD_ID, RES_ID, key_for, secret
 from a2l.layout import CAL_BASE, EPK_ADDRESS, EPK_LENGTH, LAYOUT, Characteristic, Item, Layout
 from acc_ecu.params import EcuParams
 from dbc.bus import BusSpec, open_bus
-from hilbase.errors import UserError
+from hilbase.errors import Lost, UserError
 
 PAGES = {"working": 0, "reference": 1}
+WRONG_KEY = ("the ECU refused the key: the master's XCP secret is not the ECU's "
+             "(ACC_HIL_XCP_SECRET or --xcp-secret-file on both sides)")
 _WHY = {  # XCP error -> what it means for a user of this ECU
-    "ERR_ACCESS_LOCKED": "the ECU refused the key: the master's XCP secret is not the ECU's "
-                         "(ACC_HIL_XCP_SECRET or --xcp-secret-file on both sides)",
+    "ERR_ACCESS_LOCKED": "the ECU is locked again: another master connected to it (one master at a time)",
     "ERR_WRITE_PROTECTED": "the page XCP accesses is the reference page, which is read-only "
                            "('acc-hil xcp page working' first)",
     "ERR_ACCESS_DENIED": "no such memory in the ECU",
@@ -87,7 +89,7 @@ class XcpSession:
                 raise UserError(f"the ECU's EPK is '{epk}', this tool's A2L is '{self.layout.epk}': the ECU runs "
                                 f"another build; use the acc-hil it came with")
             self._secret = secret(self._secret_file, who="xcp master")
-            self._call(self.master.cond_unlock, "calpag,daq")
+            self._call(self.master.cond_unlock, "calpag,daq", why={"ERR_ACCESS_LOCKED": WRONG_KEY})
         except BaseException:
             self.close()
             raise
@@ -112,16 +114,20 @@ class XcpSession:
             self.bus.shutdown()
             self.bus = None
 
-    def _call(self, fn, *args, what: str = ""):
-        """One pyxcp call; its timeouts and XCP errors as UserErrors."""
+    def _call(self, fn, *args, what: str = "", why: dict[str, str] | None = None):
+        """One pyxcp call; its timeouts, XCP errors (explained by ``why``, else the usual meaning) and a lost bus
+        as UserErrors."""
         from pyxcp.types import XcpResponseError, XcpTimeoutError
         try:
             return fn(*args)
         except XcpTimeoutError:
-            raise UserError(f"the ECU stopped answering XCP on {self.spec.describe()}") from None
+            raise Lost(f"the ECU stopped answering XCP on {self.spec.describe()}") from None
+        except can.CanError as e:
+            raise Lost(f"lost the bus ({self.spec.describe()}): {e}") from None
         except XcpResponseError as e:
             code = _code(e)
-            raise UserError(f"{what + ': ' if what else ''}{_WHY.get(code, code)}") from None
+            meaning = (why or {}).get(code) or _WHY.get(code, code)
+            raise UserError(f"{what + ': ' if what else ''}{meaning}") from None
 
     def _fetch(self, address: int, n: int) -> bytes:
         self._call(self.master.setMta, address)
@@ -130,7 +136,8 @@ class XcpSession:
     # values ----------------------------------------------------------------------------------------------------
 
     def read(self, names: list[str]) -> dict[str, Any]:
-        """Each name's value: a parameter as the ECU uses it (the page XCP accesses), a measurement as measured."""
+        """Each name's value: a parameter as it stands on the page XCP accesses (the one the ECU runs on, unless
+        SET_CAL_PAGE set the two apart), a measurement as measured after the last tick."""
         out = {}
         for name in names:
             item = self.item(name)
@@ -139,18 +146,16 @@ class XcpSession:
         return out
 
     def item(self, name: str) -> Item:
-        try:
-            return self.layout.item(name)
-        except KeyError as e:
-            raise UserError(e.args[0]) from None
+        return self.layout.item(name)
 
     def write(self, name: str, value: Any) -> Any:
         """Write one parameter into the page XCP accesses; the value the ECU holds after it."""
+        c = self.layout.characteristic(name)
         try:
-            c = self.layout.characteristic(name)
-        except KeyError as e:
-            raise UserError(e.args[0]) from None
-        data = c.encode(parse_value(c, value))
+            data = c.encode(parse_value(c, value))
+        except (OverflowError, struct.error):
+            raise UserError(f"{name} = {value} does not fit its {c.datatype}; the declared range is "
+                            f"[{c.lo}, {c.hi}]") from None
         try:
             self._call(self.master.setMta, c.address, what=name)
             self._call(self.master.download, data, what=name)
