@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
-import click
+from hilbase.lean import skip_asammdf
 
-from acc_ecu.node import EcuNode
-from acc_ecu.params import load_params
-from acc_ecu.runtime import run
-from acc_ecu.tick import tick_option
-from acc_ecu.xcp.port import XcpPort
-from a2l.access import secret, xcp_options
-from dbc import Network
-from dbc.bus import open_bus, resolve
-from embedded_bus.client import node_stats
-from embedded_bus.stats import episodes_json
-from hilbase.cli import bus_options, run_command, user_errors
-from hilbase.errors import UserError
-from hilbase.lifeline import watch_parent
-from hilbase.usage import Usage, write_json
+skip_asammdf()  # before anything imports python-can (hilbase.lean)
+
+import click  # noqa: E402
+
+from acc_ecu.node import EcuNode  # noqa: E402
+from acc_ecu.params import load_params  # noqa: E402
+from acc_ecu.runtime import run  # noqa: E402
+from acc_ecu.tick import tick_option  # noqa: E402
+from acc_ecu.xcp.port import XcpPort  # noqa: E402
+from a2l.access import secret, xcp_options  # noqa: E402
+from dbc import Network  # noqa: E402
+from dbc.bus import open_bus, resolve  # noqa: E402
+from embedded_bus.client import node_stats  # noqa: E402
+from embedded_bus.stats import episodes_json  # noqa: E402
+from hilbase.cli import bus_options, run_command, user_errors  # noqa: E402
+from hilbase.errors import UserError  # noqa: E402
+from hilbase.lifeline import watch_parent  # noqa: E402
+from hilbase.usage import Usage, write_json  # noqa: E402
 
 LATE_TICK_S = 0.005  # a tick starting this late is logged with its time (to line faults up with host stalls)
 

@@ -1,5 +1,10 @@
-"""`python -m calibration` is `acc-hil`."""
+"""`python -m calibration` and the `acc-hil` console script."""
 
-from calibration.cli import entry
+from hilbase.lean import skip_asammdf
 
-entry()
+skip_asammdf()  # before anything imports python-can (hilbase.lean)
+
+from calibration.cli import entry  # noqa: E402
+
+if __name__ == "__main__":
+    entry()

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-import click
+from hilbase.lean import skip_asammdf
 
-from embedded_bus.model import DEFAULT_BITRATE, DEFAULT_QUEUE_DEPTH
-from hilbase.cli import run_command, user_errors
-from hilbase.errors import UserError
-from hilbase.lifeline import watch_parent
+skip_asammdf()  # before anything imports python-can (hilbase.lean)
+
+import click  # noqa: E402
+
+from embedded_bus.model import DEFAULT_BITRATE, DEFAULT_QUEUE_DEPTH  # noqa: E402
+from hilbase.cli import run_command, user_errors  # noqa: E402
+from hilbase.errors import UserError  # noqa: E402
+from hilbase.lifeline import watch_parent  # noqa: E402
 
 
 def bus_server_options(f):

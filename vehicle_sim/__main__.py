@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
-import time
+from hilbase.lean import skip_asammdf
 
-import click
+skip_asammdf()  # before anything imports python-can (hilbase.lean)
 
-from dbc import Network
-from dbc.bus import open_bus, resolve
-from embedded_bus.client import node_stats
-from hilbase.cli import bus_options, run_command, user_errors
-from hilbase.lifeline import watch_parent
-from hilbase.ticker import StopFlag
-from hilbase.usage import Usage, write_json
-from vehicle_sim import scenario as scenarios
-from vehicle_sim import truth
-from vehicle_sim.node import SimNode
-from vehicle_sim.runtime import run
-from vehicle_sim.vehicle import load_vehicle
+import time  # noqa: E402
+
+import click  # noqa: E402
+
+from dbc import Network  # noqa: E402
+from dbc.bus import open_bus, resolve  # noqa: E402
+from embedded_bus.client import node_stats  # noqa: E402
+from hilbase.cli import bus_options, run_command, user_errors  # noqa: E402
+from hilbase.lifeline import watch_parent  # noqa: E402
+from hilbase.ticker import StopFlag  # noqa: E402
+from hilbase.usage import Usage, write_json  # noqa: E402
+from vehicle_sim import scenario as scenarios  # noqa: E402
+from vehicle_sim import truth  # noqa: E402
+from vehicle_sim.node import SimNode  # noqa: E402
+from vehicle_sim.runtime import run  # noqa: E402
+from vehicle_sim.vehicle import load_vehicle  # noqa: E402
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})

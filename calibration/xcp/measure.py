@@ -21,6 +21,7 @@ import numpy as np
 
 from a2l.layout import Item, Layout
 from calibration.xcp.session import XcpSession
+from hilbase import lean
 from hilbase.errors import UserError
 
 FORMATS = (".mf4", ".csv")
@@ -125,9 +126,9 @@ def _write(path: Path, kind: str, times_s: np.ndarray, rows: np.ndarray, items: 
             for t, row in zip(times_s, rows):
                 w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in row)])
         return
-    from asammdf import MDF, Signal
-    mdf = MDF(version="4.10")
-    mdf.append([Signal(samples=rows[:, k].astype(np.float32 if i.kind == "f32" else np.int64),
+    mdf4 = lean.asammdf()
+    mdf = mdf4.MDF(version="4.10")
+    mdf.append([mdf4.Signal(samples=rows[:, k].astype(np.float32 if i.kind == "f32" else np.int64),
                        timestamps=times_s, name=i.name, unit=i.unit, comment=i.doc) for k, i in enumerate(items)],
                comment="acc-hil xcp measure: DAQ at the ECU's tick event")
     mdf.save(path, overwrite=True)
