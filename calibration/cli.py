@@ -9,6 +9,8 @@ from pathlib import Path
 
 import click
 
+from a2l.access import secret as xcp_secret
+from a2l.access import xcp_options
 from acc_ecu.params import load_params
 from acc_ecu.tick import tick_option
 from acc_ecu.upper import REGISTRY
@@ -55,9 +57,10 @@ def main():
 @click.option("--trace-format", type=click.Choice(TRACE_FORMATS), default="blf", show_default=True,
               help="CAN trace format: Vector BLF, Vector ASC or candump log.")
 @click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None, help="Network definition.")
+@xcp_options
 @user_errors
 def run(scenario, tick_s, interface, channel, bitrate, out_dir, as_json, sil, controller, params_path, vehicle,
-        no_noise, trace_format, dbc_path):
+        no_noise, trace_format, dbc_path, xcp_cmd_id, xcp_res_id, xcp_secret_file):
     """Run a closed-loop scenario: real time over a CAN bus by default, or --sil.
 
     Exit status: 0 clean; 1 a collision, an ECU fault or actuator fallback the scenario did not inject, or a
@@ -66,11 +69,18 @@ def run(scenario, tick_s, interface, channel, bitrate, out_dir, as_json, sil, co
     """
     if sil and (interface or channel or bitrate):
         raise UserError("--sil runs in one process without a bus; drop -i/-c/-b, or drop --sil")
+    if sil and xcp_secret_file:
+        raise UserError("--sil has no ECU process to reach over XCP; drop --xcp-secret-file, or drop --sil")
     spec = resolve(interface, channel, bitrate)
+    ecu_xcp = ("--xcp-cmd-id", hex(xcp_cmd_id), "--xcp-res-id", hex(xcp_res_id))
+    if xcp_secret_file:
+        xcp_secret(xcp_secret_file)   # readable and not empty, before anything starts
+        ecu_xcp += ("--xcp-secret-file", str(Path(xcp_secret_file).resolve()))
     try:
         result = execute(RunRequest(scenario=scenario, tick_s=tick_s, bus=spec, out_dir=out_dir, sil=sil,
                                     controller=controller, params_path=params_path, vehicle=vehicle,
-                                    no_noise=no_noise, trace_format=trace_format, dbc_path=dbc_path))
+                                    no_noise=no_noise, trace_format=trace_format, dbc_path=dbc_path,
+                                    ecu_xcp=ecu_xcp))
     except KeyboardInterrupt:
         raise SystemExit(130) from None
     s = result.summary

@@ -59,6 +59,7 @@ class RealtimeConfig:
     vehicle: str | None = None
     no_noise: bool = False
     dbc_path: str | None = None
+    ecu_args: tuple[str, ...] = ()   # more options for the ECU (its XCP ids and secret file)
 
 
 @dataclass
@@ -210,6 +211,7 @@ class RealtimeRun:
         ecu_args = [*common, "--tick-ms", f"{cfg.tick_s * 1e3:g}", "--stats-out", str(out / "ecu_stats.json")]
         ecu_args += ["--params", cfg.params_path] if cfg.params_path else []
         ecu_args += ["--controller", cfg.controller] if cfg.controller else []
+        ecu_args += list(cfg.ecu_args)
         ecu = self._python("ECU", "acc_ecu", ecu_args, out / "ecu.log")
         self.children.append(ecu)
         deadline = time.monotonic() + READY_TIMEOUT_S

@@ -59,6 +59,7 @@ class RunRequest:
     trace_format: str = "blf"
     dbc_path: str | None = None
     plot: bool = True
+    ecu_xcp: tuple[str, ...] = ()   # the ECU's XCP options (ids, secret file), as its command line takes them
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -107,7 +108,7 @@ def execute(req: RunRequest) -> RunResult:
         run = launch.RealtimeRun(launch.RealtimeConfig(
             bus=req.bus, scenario=scenario_arg(req.scenario), out_dir=out, trace_path=trace, tick_s=req.tick_s,
             duration_s=sc.duration_s, params_path=req.params_path, controller=req.controller, vehicle=req.vehicle,
-            no_noise=req.no_noise, dbc_path=req.dbc_path), network, on_ecu_ready=_announce)
+            no_noise=req.no_noise, dbc_path=req.dbc_path, ecu_args=req.ecu_xcp), network, on_ecu_ready=_announce)
         try:
             run.open()
         except UserError:

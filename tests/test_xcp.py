@@ -547,3 +547,29 @@ def test_the_xcp_dbc_names_the_frames_and_keeps_clear_of_the_network():
     assert ids == {"XCP_CMD": CMD_ID, "XCP_RES": RES_ID}
     assert not {CMD_ID, RES_ID} & {m.frame_id for m in Network.load().db.messages}
     assert {int(v) for v in db.get_message_by_name("XCP_CMD").signals[0].choices} == {int(c) for c in Cmd}
+
+
+def test_acc_hil_run_passes_the_xcp_ids_and_secret_to_its_ecu(tmp_path):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(PULL_AWAY.replace("duration_s = 22.0", "duration_s = 6.0"))
+    secret = tmp_path / "secret"
+    secret.write_text("bench 7 only\n")
+    run = subprocess.Popen([sys.executable, "-m", "calibration", "run", "--scenario", str(scenario), "--out",
+                            str(tmp_path / "run"), "--json", "--xcp-cmd-id", "0x6E0", "--xcp-res-id", "0x6E1",
+                            "--xcp-secret-file", str(secret)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        spec = BusSpec("embedded", run.stderr.readline().split("-c ")[1].split()[0])
+        with XcpSession(spec, cmd_id=0x6E0, res_id=0x6E1, secret_file=str(secret)) as s:
+            assert s.write("switching.t_safety", "1.3") == 1.3
+        with pytest.raises(UserError, match="the ECU refused the key"):
+            with XcpSession(spec, cmd_id=0x6E0, res_id=0x6E1):   # the development secret
+                pass
+        with pytest.raises(UserError, match="no ECU answers XCP"):
+            with XcpSession(spec, timeout_s=0.3, secret_file=str(secret)):   # the default ids
+                pass
+        run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0
