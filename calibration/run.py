@@ -26,7 +26,7 @@ import can
 
 from acc_ecu.params import load_params
 from acc_ecu.tick import DEFAULT_TICK_S
-from calibration import launch, report
+from calibration import launch
 from calibration.inject import Injector
 from calibration.sil import RunData, run_sil, write_trace
 from calibration.summary import ecu_series, partial_summary, summarize
@@ -193,6 +193,7 @@ def _finish(req: RunRequest, sc, controller: str, network: Network, data: RunDat
     summary.update(mode=mode, wall_s=data.wall_s, out_dir=str(out), complete=data.complete,
                    incomplete_reason=data.incomplete_reason, bus=bus, supervision=data.supervision)
     if req.plot and data.truth:
+        from calibration import report  # matplotlib (half a second) only for a run that plots
         report.plot_run(out / "report.png", f"{sc.name} — {controller} ({mode})", data.truth, series)
     write_json(out / "summary.json", summary)
     return _verdict(summary, interrupted)
