@@ -161,18 +161,9 @@ class EcuNode:
         driver = _driver(drv) if drv else DriverInputs()
         if v.fault is not FaultReason.NONE:
             return EcuInputs(vs.get("EgoSpeed", 0.0), vs.get("LongAccel", 0.0), driver, (), (), v.fault, v.source)
-        radar = []
-        for n in RADAR_FRAMES:
-            s = self.monitors[n].value
-            if s["Valid"]:
-                radar.append(RadarObject(s["Range"], s["RangeRate"], s["LateralOffset"], int(s["ObjectID"])))
-        camera = []
-        for n in CAMERA_FRAMES:
-            s = self.monitors[n].value
-            if s["Valid"]:
-                camera.append(CameraObject(s["Distance"], s["RelSpeed"], int(s["Lane"]), s["Confidence"],
-                                           int(s["ObjectID"])))
-        return EcuInputs(vs["EgoSpeed"], vs["LongAccel"], driver, tuple(radar), tuple(camera))
+        radar = tuple(radar_object(s) for n in RADAR_FRAMES if (s := self.monitors[n].value)["Valid"])
+        camera = tuple(camera_object(s) for n in CAMERA_FRAMES if (s := self.monitors[n].value)["Valid"])
+        return EcuInputs(vs["EgoSpeed"], vs["LongAccel"], driver, radar, camera)
 
     def tick(self, now_s: float, stamp: float = 0.0) -> list[can.Message]:
         """Run the stack once; return the output frames due at ``now_s`` (timestamped ``stamp``)."""
@@ -199,6 +190,16 @@ class EcuNode:
                 "id_conflicts": self.id_conflicts,
                 "verdicts": [{"t_s": v.t_s, "fault": v.fault.name, "source": v.source.name,
                               "degraded": v.degraded.name} for v in self.verdicts[-1000:]]}
+
+
+def radar_object(s: dict) -> RadarObject:
+    """A RADAR_OBJ_n frame's signals as the object the stack takes."""
+    return RadarObject(s["Range"], s["RangeRate"], s["LateralOffset"], int(s["ObjectID"]))
+
+
+def camera_object(s: dict) -> CameraObject:
+    """A CAMERA_OBJ_n frame's signals as the object the stack takes."""
+    return CameraObject(s["Distance"], s["RelSpeed"], int(s["Lane"]), s["Confidence"], int(s["ObjectID"]))
 
 
 def _driver(s: dict) -> DriverInputs:

@@ -8,12 +8,10 @@ for the closed-loop test) and attach pyxcp over the bus.
 from __future__ import annotations
 
 import json
-import logging
 import re
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -24,7 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from a2l.access import CMD_ID, DEV_SECRET, RES_ID, key_for
-from a2l.layout import CAL_BASE, LAYOUT, MEAS_BASE
+from a2l.layout import LAYOUT, MEAS_BASE
 from acc_ecu.params import EcuParams, load_params
 from acc_ecu.xcp.memory import Memory
 from acc_ecu.xcp.protocol import Cmd, Err
@@ -246,24 +244,6 @@ def bench():
     b.close()
 
 
-def _raw_master(spec: BusSpec, unlock: bool):
-    """A pyxcp master with its default error handling off, to see the slave's own error codes."""
-    from pyxcp.config import create_application_from_config
-    from pyxcp.master import Master
-    app = create_application_from_config(
-        {"Transport": {"CAN": {"interface": "custom", "can_id_master": CMD_ID, "can_id_slave": RES_ID}},
-         "General": {"seed_n_key_function": lambda res, seed: key_for(DEV_SECRET, res, seed), "connect_retries": 0,
-                     "disable_error_handling": True, "diagnostics_on_failure": False}}, log_level=logging.CRITICAL)
-    app.transport.layer = "CAN"
-    bus = can.Bus(interface="embedded", channel=spec.channel)
-    m = Master("can", config=app, transport_layer_interface=bus)
-    m.transport.connect()
-    m.connect()
-    if unlock:
-        m.cond_unlock("calpag")
-    return m, bus
-
-
 def _xcp_error(fn) -> str:
     from pyxcp.types import XcpResponseError
     with pytest.raises(XcpResponseError) as e:
@@ -273,18 +253,14 @@ def _xcp_error(fn) -> str:
 
 
 def test_pyxcp_locked_and_out_of_range_writes_get_the_right_errors(bench):
-    m, bus = _raw_master(bench.spec, unlock=False)
-    try:
+    with XcpSession(bench.spec, unlock=False) as s:   # pyxcp's own master, its error handling off
+        m = s.master
         m.setMta(T_SAFETY.address)
         assert _xcp_error(lambda: m.download(T_SAFETY.encode(1.5))) == "ERR_ACCESS_LOCKED"
         m.cond_unlock("calpag")
         m.setMta(T_SAFETY.address)
         assert _xcp_error(lambda: m.download(T_SAFETY.encode(2.5))) == "ERR_OUT_OF_RANGE"
         assert T_SAFETY.value(m.shortUpload(4, T_SAFETY.address)) == 1.12   # unchanged
-    finally:
-        m.disconnect()
-        m.close()
-        bus.shutdown()
 
 
 def _l_desire_ratio(s: XcpSession) -> float:

@@ -94,17 +94,28 @@ class XcpPort:
             elif not needs_design(r.params, node.params):   # made for what the ECU should run on now
                 self._designed = node.params
                 node.set_params(node.params, r.designs)
+            self._design_if_needed()
         if self.memory.version != self._version:
             self._version = self.memory.version
             node.set_params(self.memory.ecu_params())
-        if self._redesign is None and needs_design(self._designed, node.params) and (
-                self._failed is None or needs_design(self._failed, node.params)):
-            self._redesign = _Redesign(node.params, node.tick_s)
+            self._design_if_needed()
+
+    def _design_if_needed(self) -> None:
+        """After a change: start the design the ECU's parameters need, unless one runs (this is asked again when
+        it ends) or the same design failed already."""
+        params = self.node.params
+        if self._redesign is not None:
+            return
+        if not needs_design(self._designed, params):
+            self._designed = params
+        elif self._failed is None or needs_design(self._failed, params):
+            self._redesign = _Redesign(params, self.node.tick_s)
             sys.setswitchinterval(DESIGN_SWITCH_INTERVAL_S)
             self._redesign.start()
 
     def after_tick(self, stamp: float) -> list[can.Message]:
-        self.probe.fill(self.node, self.ticks, self.memory.ecu_page)
+        if self.slave.connected:   # nobody can read the measurements otherwise: the tick pays nothing
+            self.probe.fill(self.node, self.ticks, self.memory.ecu_page)
         frames = [self._frame(p, stamp) for p in self.slave.event()]   # stamped with this tick's time
         self.ticks += 1
         return frames

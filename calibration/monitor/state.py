@@ -23,7 +23,7 @@ import can
 
 from acc_ecu.params import PerceptionParams
 from acc_ecu.perception.target import select_target
-from acc_ecu.signals import CameraObject, RadarObject
+from acc_ecu.node import camera_object, radar_object
 from dbc import Network
 from dbc.e2e import Check, InputMonitor
 
@@ -129,10 +129,8 @@ class BusState:
                 m = self._messages[name].monitor
                 if m.value is not None and m.value["Valid"] and t - m.value_t_s <= m.timeout_s:
                     yield m.value
-        radar = tuple(RadarObject(s["Range"], s["RangeRate"], s["LateralOffset"], int(s["ObjectID"]))
-                      for s in fresh(self._radar))
-        camera = tuple(CameraObject(s["Distance"], s["RelSpeed"], int(s["Lane"]), s["Confidence"],
-                                    int(s["ObjectID"])) for s in fresh(self._camera))
+        radar = tuple(radar_object(s) for s in fresh(self._radar))
+        camera = tuple(camera_object(s) for s in fresh(self._camera))
         target = select_target(radar, camera, self._perception)
         self._target_gap_m = None if target is None else target.gap_m
         ring = self._trends.get(TARGET_GAP)

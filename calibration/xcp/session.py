@@ -10,6 +10,7 @@ silence becomes one :class:`~hilbase.errors.UserError` line saying what to do.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import struct
 from typing import Any
@@ -45,12 +46,13 @@ def _code(e: Exception) -> str:
 
 
 class XcpSession:
-    """Connected and unlocked (CAL/PAG, DAQ) inside ``with``; ``policy``: a pyxcp DAQ policy, for measuring."""
+    """Connected and unlocked (CAL/PAG, DAQ) inside ``with``; ``policy``: a pyxcp DAQ policy, for measuring;
+    ``unlock=False``: left locked (``master`` is pyxcp's, for a caller that drives it itself)."""
 
     def __init__(self, spec: BusSpec, *, cmd_id: int = CMD_ID, res_id: int = RES_ID, secret_file: str | None = None,
-                 timeout_s: float = 1.0, layout: Layout = LAYOUT, policy: Any = None):
+                 timeout_s: float = 1.0, layout: Layout = LAYOUT, policy: Any = None, unlock: bool = True):
         self.spec, self.cmd_id, self.res_id, self.timeout_s = spec, cmd_id, res_id, timeout_s
-        self.layout, self.policy, self._secret_file = layout, policy, secret_file
+        self.layout, self.policy, self._secret_file, self._unlock = layout, policy, secret_file, unlock
         self._secret: bytes | None = None   # read once the ECU answers: an absent ECU is the one thing to say
         self.bus: can.BusABC | None = None
         self.master = None
@@ -89,7 +91,8 @@ class XcpSession:
                 raise UserError(f"the ECU's EPK is '{epk}', this tool's A2L is '{self.layout.epk}': the ECU runs "
                                 f"another build; use the acc-hil it came with")
             self._secret = secret(self._secret_file, who="xcp master")
-            self._call(self.master.cond_unlock, "calpag,daq", why={"ERR_ACCESS_LOCKED": WRONG_KEY})
+            if self._unlock:
+                self._call(self.master.cond_unlock, "calpag,daq", why={"ERR_ACCESS_LOCKED": WRONG_KEY})
         except BaseException:
             self.close()
             raise
@@ -176,7 +179,6 @@ class XcpSession:
 
     def params(self) -> EcuParams:
         """The parameter set on the page XCP accesses."""
-        import dataclasses
         page = self.page_bytes()
         try:
             p = self.layout.params_of(page, EcuParams())
