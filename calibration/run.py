@@ -124,7 +124,8 @@ def execute(req: RunRequest) -> RunResult:
 
 def _announce(spec: BusSpec) -> None:
     """Where another tool attaches once the ECU runs (acc-hil xcp, acc-hil monitor, python-can tools)."""
-    print(f"bus: {' '.join(spec.args())}", file=sys.stderr, flush=True)
+    print(f"bus: {' '.join(spec.args())}  (attach with e.g. acc-hil monitor {' '.join(spec.args())})",
+          file=sys.stderr, flush=True)
 
 
 def scenario_arg(name: str) -> str:
